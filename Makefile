@@ -1,0 +1,39 @@
+# Every target sets itself up: a .venv with the package installed (pip install -e .[dev]).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+PRESET ?= paper
+OUT ?=
+
+.PHONY: setup test test-fast reproduce bench bench-smoke clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+## Everything CI runs, slow learning tests included (about 15 minutes here).
+test: $(STAMP)
+	$(PY) -m pytest -q -rs
+
+## The fast subset for iterating (no learning tests).
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+## The paper's experiment: trains (PRESET=paper|quick|tiny) and writes the report.
+reproduce: $(STAMP)
+	$(PY) scripts/reproduce.py --preset $(PRESET) $(if $(OUT),--out $(OUT),)
+
+## Benchmarks (never part of make test).
+bench: $(STAMP)
+	$(PY) benchmarks/run.py
+
+bench-smoke: $(STAMP)
+	$(PY) benchmarks/run.py --smoke --out /tmp/jaxtp-bench-smoke.json
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

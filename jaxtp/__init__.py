@@ -1,0 +1,1 @@
+"""jaxtp: Huebotter et al. 2022 in JAX/Flax."""

@@ -1,0 +1,82 @@
+"""The paper's 8-target reaching evaluation (section "Results") for any controller and gamma.
+
+Eight targets at distance 0.7, angles 0, 45, ..., 315 degrees, start ``[0, 0, 0, 0]`` (and zero
+acceleration), ``T`` steps, stationary or moving clockwise on the circle. Per episode
+``J = dt * sum_{t=1..T} |pos_t - target_t|`` with the true position. All eight episodes are
+one vmapped scan; a gamma sweep is one more vmap, so it compiles once.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxtp.envs import plane
+from jaxtp.envs import targets as tg
+from jaxtp.rollout import Trajectory, cost_J, rollout
+
+N_TARGETS = 8
+
+
+@struct.dataclass
+class EvalResult:
+    J: chex.Array  # [] mean over targets
+    J_per_target: chex.Array  # [8]
+    traj: Trajectory  # leading axis [8]
+
+
+def eval_states(moving: bool, n: int = N_TARGETS) -> plane.EnvState:
+    """The ``n`` evaluation start states (batched ``[n]``), all at the origin at rest."""
+    motion = tg.eval_targets(moving, n)
+    zeros = jnp.zeros((n, 2), jnp.float32)
+    return plane.EnvState(pos=zeros, vel=zeros, acc=zeros, target=motion, time=jnp.zeros((n,), jnp.int32))
+
+
+def _evaluate(key, controller, ctrl_params, env_params, moving: bool) -> EvalResult:
+    states = eval_states(moving)
+    keys = jax.random.split(key, N_TARGETS)
+    traj = jax.vmap(rollout, in_axes=(0, None, None, None, 0))(keys, controller, ctrl_params, env_params, states)
+    J = cost_J(traj, env_params.dt)
+    return EvalResult(J=J.mean(), J_per_target=J, traj=traj)
+
+
+@functools.partial(jax.jit, static_argnames=("controller", "moving"))
+def evaluate(key: chex.PRNGKey, controller: Any, ctrl_params: Any, env_params: plane.EnvParams, moving: bool) -> EvalResult:
+    """Run the 8 episodes of one condition (stationary or moving)."""
+    return _evaluate(key, controller, ctrl_params, env_params, moving)
+
+
+@functools.partial(jax.jit, static_argnames=("controller",))
+def evaluate_both(key, controller, ctrl_params, env_params) -> dict[str, EvalResult]:
+    """``{"stationary": EvalResult, "moving": EvalResult}`` with the same key for both."""
+    return {
+        "stationary": _evaluate(key, controller, ctrl_params, env_params, False),
+        "moving": _evaluate(key, controller, ctrl_params, env_params, True),
+    }
+
+
+@functools.partial(jax.jit, static_argnames=("controller",))
+def gamma_sweep(key, controller, ctrl_params, env_params, gammas_deg: jax.Array) -> dict[str, jax.Array]:
+    """J per target for every rotation in ``gammas_deg [G]``: ``{"stationary": [G, 8], "moving": [G, 8]}``.
+
+    One compiled program (vmapped over gamma), not a loop."""
+
+    def at(gamma):
+        p = env_params.replace(rotation_deg=gamma)
+        return {
+            "stationary": _evaluate(key, controller, ctrl_params, p, False).J_per_target,
+            "moving": _evaluate(key, controller, ctrl_params, p, True).J_per_target,
+        }
+
+    return jax.vmap(at)(jnp.asarray(gammas_deg, jnp.float32))
+
+
+def sweep_gammas(step_deg: float = 15.0) -> jax.Array:
+    """-180 .. 180 inclusive in ``step_deg`` steps (25 angles for 15 degrees)."""
+    n = int(round(360.0 / step_deg))
+    return jnp.linspace(-180.0, 180.0, n + 1)
