@@ -1,0 +1,148 @@
+"""Algorithms 2 and 3 of the paper's appendix as pure, jittable loss functions.
+
+Arrays are time-major inside the scans: ``[time, batch, ...]``. Episodes come from memory as
+``Episodes`` with ``obs [B, T+1, 4]``, ``target [B, T+1, 4]``, ``action [B, T, 2]``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxtp.config import TrainConfig
+from jaxtp.losses import gaussian_nll, policy_loss
+from jaxtp.memory import Episodes
+from jaxtp.models import TransitionModel, make_policy, sample_action, sample_next
+
+
+def transition_model(cfg: TrainConfig) -> TransitionModel:
+    return TransitionModel(
+        cfg.transition_hidden, cfg.transition_hidden, dtype=jnp.dtype(cfg.matmul_dtype), delta_scale=cfg.delta_scale
+    )
+
+
+def policy_model(cfg: TrainConfig):
+    return make_policy(cfg.policy_arch, cfg.policy_hidden)
+
+
+def _tm(x):
+    """``[B, L, ...] -> [L, B, ...]``."""
+    return jnp.swapaxes(x, 0, 1)
+
+
+def teacher_forced(model: TransitionModel, params, ys, us, h0=None):
+    """Teacher-forced pass over a sequence (carry reset at its start unless ``h0`` is given).
+
+    ``ys [L, B, 4]``, ``us [L, B, 2]`` (time-major) -> ``(h_last [B, H], mu [L, B, 4],
+    logvar [L, B, 4])`` where ``mu[t]`` predicts ``y[t+1] - y[t]``. The input projection is one
+    dot for all steps and the heads one dot over all hidden states; only the GRU recurrence is
+    scanned."""
+    v = {"params": params}
+    xp = model.apply(v, ys, us, method=TransitionModel.project)  # [L, B, 3H]
+    if h0 is None:
+        h0 = model.initialize_carry(ys.shape[1:2])
+
+    def advance(h, x):
+        h = model.apply(v, h, x, method=TransitionModel.advance)
+        return h, h
+
+    h_last, hs = jax.lax.scan(advance, h0, xp)
+    mu, logvar = model.apply(v, hs, method=TransitionModel.head)
+    return h_last, mu, logvar
+
+
+def windows(episodes: Episodes, starts, length: int) -> Episodes:
+    """Cut ``length``-step windows at ``starts [B, R]`` from each episode -> ``[B * R, ...]``
+    with ``obs``/``target`` of ``length + 1`` steps and ``action`` of ``length``."""
+    B, R = starts.shape
+    idx = starts[..., None] + jnp.arange(length + 1)  # [B, R, L+1]
+    take = lambda a, i: jax.vmap(lambda ep, ii: ep[ii])(a, i).reshape((B * R,) + i.shape[2:] + a.shape[2:])  # noqa: E731
+    return Episodes(
+        obs=take(episodes.obs, idx), target=take(episodes.target, idx), action=take(episodes.action, idx[..., :-1])
+    )
+
+
+def transition_loss(params, cfg: TrainConfig, episodes: Episodes, key):
+    """Algorithm 2's loss: mean one-step NLL over all steps of the batch. Returns
+    ``(loss, mse)`` where ``mse`` is the teacher-forced one-step squared error of the mean."""
+    if cfg.transition_window:
+        B, T = episodes.action.shape[:2]
+        starts = jax.random.randint(key, (B, 1), 0, T - cfg.transition_window + 1)
+        episodes = windows(episodes, starts, cfg.transition_window)
+    ys, us = _tm(episodes.obs[:, :-1]), _tm(episodes.action)
+    y_next = _tm(episodes.obs[:, 1:])
+    _, mu, logvar = teacher_forced(transition_model(cfg), params, ys, us)
+    mean = ys + mu
+    return gaussian_nll(mean, logvar, y_next, cfg.nll_eps), jnp.mean((mean - y_next) ** 2)
+
+
+def rollout_starts(cfg: TrainConfig, key, batch: int):
+    """Rollout offsets ``[B, R]``: the paper's ``k * w`` grid, or ``policy_rollouts`` random ones."""
+    if cfg.policy_rollouts:
+        hi = cfg.episode_steps - cfg.warmup_steps - cfg.unroll_steps + 1
+        return jax.random.randint(key, (batch, cfg.policy_rollouts), 0, hi)
+    return jnp.broadcast_to(jnp.asarray(cfg.rollout_starts, jnp.int32), (batch, len(cfg.rollout_starts)))
+
+
+def imagined_loss(policy_params, transition_params, cfg: TrainConfig, episodes: Episodes, key):
+    """Algorithm 3's loss: warm both models up on ``w`` recorded steps, then let ``pi`` act on
+    the imagined state for ``r`` steps while ``upsilon`` predicts; compare every imagined state
+    with the recorded target of its step. Gradients reach ``pi`` through ``upsilon``."""
+    w, r = cfg.warmup_steps, cfg.unroll_steps
+    k_start, k_first, k_steps = jax.random.split(key, 3)
+    B = episodes.obs.shape[0]
+    win = windows(episodes, rollout_starts(cfg, k_start, B), w + r)  # [B*R, w+r+1, ...]
+    obs, target, action = _tm(win.obs), _tm(win.target), _tm(win.action)
+    tmodel, pmodel = transition_model(cfg), policy_model(cfg)
+    tv, pv = {"params": transition_params}, {"params": policy_params}
+    n = obs.shape[1]
+
+    # Warm-up of upsilon on recorded (y, u): independent of pi, so no gradient is needed.
+    h, mu, logvar = jax.lax.stop_gradient(teacher_forced(tmodel, transition_params, obs[:w], action[:w]))
+    x_hat = sample_next(k_first, obs[w - 1], mu[-1], logvar[-1], cfg.imagine_sample_transition)
+
+    p_carry = pmodel.initialize_carry((n,))
+    if cfg.policy_arch != "mlp":  # a recurrent policy warms up on (y, target) too
+
+        def warm_policy(c, xs):
+            c, _ = pmodel.apply(pv, c, *xs)
+            return c, None
+
+        p_carry, _ = jax.lax.scan(warm_policy, p_carry, (obs[:w], target[:w]))
+
+    def imagine(carry, xs):
+        h, p_carry, x_hat = carry
+        tgt, k = xs
+        k_u, k_x = jax.random.split(k)
+        p_carry, (mu_u, log_std) = pmodel.apply(pv, p_carry, x_hat, tgt)
+        u = sample_action(k_u, mu_u, log_std, cfg.u_max, not cfg.imagine_sample_policy)
+        h, (mu, logvar) = tmodel.apply(tv, h, x_hat, u)
+        x_next = sample_next(k_x, x_hat, mu, logvar, cfg.imagine_sample_transition)
+        return (h, p_carry, x_next), x_next
+
+    keys = jax.random.split(k_steps, r)
+    _, x_seq = jax.lax.scan(imagine, (h, p_carry, x_hat), (target[w : w + r], keys))  # [r, n, 4]
+    return policy_loss(x_seq, target[w + 1 : w + r + 1])
+
+
+def autoregressive_mse(transition_params, cfg: TrainConfig, episodes: Episodes, warmup: int, horizon: int):
+    """Prediction quality on recorded episodes ``[B, T+1, ...]``: returns ``(one_step_mse,
+    ar_mse, ar_pred [horizon, B, 4])``. The AR prediction warms up (teacher-forced) on
+    ``warmup`` steps, then feeds its own mean predictions back for ``horizon`` steps, given the
+    recorded actions."""
+    model = transition_model(cfg)
+    v = {"params": transition_params}
+    ys, us, y_next = _tm(episodes.obs[:, :-1]), _tm(episodes.action), _tm(episodes.obs[:, 1:])
+    _, mu_all, _ = teacher_forced(model, transition_params, ys, us)
+    one_step = jnp.mean((ys + mu_all - y_next) ** 2)
+    h, mu, _ = teacher_forced(model, transition_params, ys[:warmup], us[:warmup])
+    x0 = ys[warmup - 1] + mu[-1]
+
+    def step(carry, u):
+        h, x = carry
+        h, (mu, _) = model.apply(v, h, x, u)
+        return (h, x + mu), x
+
+    _, preds = jax.lax.scan(step, (h, x0), us[warmup : warmup + horizon])
+    truth = ys[warmup : warmup + horizon]
+    return one_step, jnp.mean((preds - truth) ** 2), preds

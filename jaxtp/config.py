@@ -1,0 +1,176 @@
+"""Training configuration: a frozen dataclass whose defaults are the paper's Table 3.
+
+Presets: ``paper`` (Table 3 exactly), ``quick`` (a few minutes on 2 CPU cores, still learning to
+near-LQR quality on stationary targets) and ``tiny`` (seconds, for tests). Every field can be
+overridden (``dataclasses.replace`` or ``scripts/train.py --field value``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from jaxtp.envs.plane import EnvParams
+from jaxtp.validation import ConfigError
+
+TARGET_MODES = ("stationary", "moving", "mixed")
+POLICY_ARCHS = ("mlp", "gru")
+MATMUL_DTYPES = ("float32", "bfloat16")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    # --- task (Table 3) ---
+    episode_steps: int = 200  # T
+    episodes_per_iteration: int = 10  # E
+    iterations: int = 150  # I
+    memory_size: int = 1500  # M (episodes)
+    rotation_deg: float = 0.0  # gamma during training, degrees
+    dt: float = 0.02
+    kappa: float = 5.0
+    process_noise: float = 0.001  # zeta (std), position, velocity and acceleration
+    obs_noise: float = 0.001  # xi (std), position and velocity
+    x_max: float = 1.0
+    v_max: float = 1.0
+    u_max: float = 1.0
+    targets: str = "stationary"  # training targets: stationary | moving | mixed
+    mixed_moving_fraction: float = 0.5  # share of moving targets when targets == "mixed"
+    # --- transition model upsilon ---
+    transition_hidden: int = 256
+    transition_lr: float = 5e-4
+    transition_batches: int = 30  # n_upsilon
+    transition_batch_size: int = 1024  # N_upsilon
+    transition_window: int = 0  # 0: whole episodes (paper); W > 0: one random W-step window per episode
+    nll_eps: float = 1e-6
+    delta_scale: float = 0.05  # fixed output scale of the mu^dx head (1.0: plain Dense head)
+    # --- policy pi ---
+    policy_arch: str = "mlp"  # mlp (paper text) | gru (Table 3's label)
+    policy_hidden: int = 256
+    policy_lr: float = 5e-4
+    policy_batches: int = 30  # n_pi
+    policy_batch_size: int = 1024  # N_pi
+    warmup_steps: int = 30  # w
+    unroll_steps: int = 20  # r
+    policy_rollouts: int = 0  # 0: floor(T/w) rollouts at offsets k*w (paper); R > 0: R random offsets
+    policy_delay: int = 0  # iterations before pi starts learning (0: from the first, as the paper)
+    # --- choices the paper leaves open (defaults: the paper's reading) ---
+    imagine_sample_transition: bool = True  # reparametrized sample (True) or mean in imagination
+    imagine_sample_policy: bool = True  # reparametrized action sample (True) or the mean
+    grad_clip: float = 0.0  # global-norm clipping of both models' gradients; 0 = off
+    matmul_dtype: str = "float32"  # bfloat16: bf16 GRU dots with float32 accumulation
+    max_bad_updates: int = 5  # consecutive non-finite updates tolerated per model before stopping
+    # --- metrics ---
+    ar_horizon: int = 100  # auto-regressive prediction horizon of the prediction metric
+    seed: int = 0
+
+    def __post_init__(self):
+        validate(self)
+
+    @property
+    def moving_fraction(self) -> float:
+        return {"stationary": 0.0, "moving": 1.0, "mixed": self.mixed_moving_fraction}[self.targets]
+
+    @property
+    def rollout_starts(self) -> tuple[int, ...]:
+        """Paper rollouts: offsets ``k * w`` for ``k < floor(T / w)`` whose ``w + r`` steps fit."""
+        T, w, r = self.episode_steps, self.warmup_steps, self.unroll_steps
+        return tuple(k * w for k in range(T // w) if k * w + w + r <= T)
+
+    def env_params(self) -> EnvParams:
+        """The training environment's ``EnvParams``."""
+        return EnvParams(
+            dt=self.dt,
+            kappa=self.kappa,
+            u_max=self.u_max,
+            x_max=self.x_max,
+            v_max=self.v_max,
+            zeta_x=self.process_noise,
+            zeta_v=self.process_noise,
+            zeta_a=self.process_noise,
+            xi_x=self.obs_noise,
+            xi_v=self.obs_noise,
+            rotation_deg=self.rotation_deg,
+            moving_fraction=self.moving_fraction,
+            episode_steps=self.episode_steps,
+        ).validate()
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_POSITIVE_INTS = (
+    "episode_steps", "episodes_per_iteration", "iterations", "memory_size", "transition_hidden",
+    "transition_batches", "transition_batch_size", "policy_hidden", "policy_batches",
+    "policy_batch_size", "warmup_steps", "unroll_steps", "ar_horizon", "max_bad_updates",
+)
+_POSITIVE_FLOATS = ("delta_scale", "dt", "kappa", "x_max", "v_max", "u_max", "transition_lr", "policy_lr", "nll_eps")
+_NON_NEGATIVE_FLOATS = ("process_noise", "obs_noise", "grad_clip")
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Raise ``ConfigError`` naming the first bad field and its value."""
+
+    def bad(name, must):
+        raise ConfigError(f"config field {name} must be {must}, got {getattr(cfg, name)!r}")
+
+    for name in _POSITIVE_INTS:
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            bad(name, "a positive integer")
+    for name in ("transition_window", "policy_rollouts", "policy_delay", "seed"):
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            bad(name, "a non-negative integer")
+    for name, must, ok in [(n, "positive", lambda x: x > 0) for n in _POSITIVE_FLOATS] + [
+        (n, "non-negative", lambda x: x >= 0) for n in _NON_NEGATIVE_FLOATS
+    ] + [("rotation_deg", "finite", lambda x: True), ("mixed_moving_fraction", "in [0, 1]", lambda x: 0 <= x <= 1)]:
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
+            bad(name, f"a finite number, {must}")
+    for name, choices in (("targets", TARGET_MODES), ("policy_arch", POLICY_ARCHS), ("matmul_dtype", MATMUL_DTYPES)):
+        if getattr(cfg, name) not in choices:
+            bad(name, f"one of {', '.join(choices)}")
+    T, w, r = cfg.episode_steps, cfg.warmup_steps, cfg.unroll_steps
+    if w + r > T:
+        raise ConfigError(f"warmup_steps + unroll_steps must be <= episode_steps, got {w} + {r} > {T}")
+    if cfg.transition_window > T:
+        bad("transition_window", f"at most episode_steps ({T})")
+    if w + cfg.ar_horizon > T:
+        raise ConfigError(f"warmup_steps + ar_horizon must be <= episode_steps, got {w} + {cfg.ar_horizon} > {T}")
+    if cfg.memory_size < cfg.episodes_per_iteration:
+        bad("memory_size", f"at least episodes_per_iteration ({cfg.episodes_per_iteration})")
+
+
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    "quick": dict(
+        iterations=40,
+        transition_hidden=128,
+        policy_hidden=128,
+        transition_batches=10,
+        transition_batch_size=64,
+        policy_batches=10,
+        policy_batch_size=64,
+        transition_lr=2e-3,
+        policy_lr=1e-3,
+    ),
+    "tiny": dict(
+        iterations=6,
+        memory_size=60,
+        transition_hidden=32,
+        policy_hidden=32,
+        transition_batches=8,
+        transition_batch_size=16,
+        policy_batches=8,
+        policy_batch_size=16,
+        transition_lr=3e-3,
+        policy_lr=3e-3,
+    ),
+}
+
+
+def preset(name: str, **overrides) -> TrainConfig:
+    """The named preset with ``overrides`` applied."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return TrainConfig(**{**PRESETS[name], **overrides})

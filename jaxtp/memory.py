@@ -1,0 +1,55 @@
+"""Episode memory: a fixed-capacity ring buffer of whole episodes, a pytree of arrays.
+
+Fields for capacity ``M`` and episode length ``T``: ``obs [M, T+1, 4]`` (so ``y = obs[:, :-1]``
+and ``y' = obs[:, 1:]``), ``target [M, T+1, 4]``, ``action [M, T, 2]``; ``size`` and ``ptr``
+are int32 scalars. ``add`` overwrites the oldest episodes once full.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class Episodes:
+    obs: chex.Array  # [N, T+1, 4]
+    target: chex.Array  # [N, T+1, 4]
+    action: chex.Array  # [N, T, 2]
+
+
+@struct.dataclass
+class Memory:
+    data: Episodes  # leading axis M
+    size: chex.Array  # [] int32, number of stored episodes
+    ptr: chex.Array  # [] int32, next slot to write
+
+    @property
+    def capacity(self) -> int:
+        return self.data.obs.shape[0]
+
+
+def init_memory(capacity: int, episode_steps: int) -> Memory:
+    T = episode_steps
+    zeros = lambda *s: jnp.zeros(s, jnp.float32)  # noqa: E731
+    data = Episodes(obs=zeros(capacity, T + 1, 4), target=zeros(capacity, T + 1, 4), action=zeros(capacity, T, 2))
+    return Memory(data=data, size=jnp.zeros((), jnp.int32), ptr=jnp.zeros((), jnp.int32))
+
+
+def add(memory: Memory, episodes: Episodes) -> Memory:
+    """Write a batch ``[E, ...]`` of episodes (``E <= capacity``) at the ring pointer."""
+    E, M = episodes.obs.shape[0], memory.capacity
+    chex.assert_equal_shape_suffix([episodes.obs, memory.data.obs], 2)
+    if E > M:
+        raise ValueError(f"cannot add {E} episodes to a memory of capacity {M}")
+    idx = (memory.ptr + jnp.arange(E)) % M
+    data = jax.tree.map(lambda buf, new: buf.at[idx].set(new), memory.data, episodes)
+    return Memory(data=data, size=jnp.minimum(memory.size + E, M), ptr=(memory.ptr + E) % M)
+
+
+def sample(key: chex.PRNGKey, memory: Memory, n: int) -> Episodes:
+    """``n`` stored episodes drawn uniformly with replacement; ``[n, ...]``."""
+    idx = jax.random.randint(key, (n,), 0, jnp.maximum(memory.size, 1))
+    return jax.tree.map(lambda buf: buf[idx], memory.data)

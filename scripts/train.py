@@ -1,0 +1,89 @@
+#!/usr/bin/env python
+"""Train the transition model and the policy (the paper's Algorithm 1) and save the run.
+
+    python scripts/train.py --preset quick --out runs/quick
+    python scripts/train.py --out runs/quick --resume          # continue where it stopped
+    python scripts/train.py --preset tiny --seeds 4 --json      # 4 seeds in one vmapped program
+
+Every config field is a flag (``--policy-lr 1e-3``, ``--targets moving``, ...); see ``--help``.
+Writes DIR/config.json, DIR/metrics.csv, DIR/checkpoints/, DIR/final.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from jaxtp.cli import ArgumentParser, add_debug_flag, run_main  # noqa: E402
+from jaxtp.config import PRESETS, TARGET_MODES, TrainConfig, preset  # noqa: E402
+
+
+def _bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"expected true or false, got {text!r}")
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="train.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default="paper", help=f"one of {', '.join(PRESETS)} (default paper)")
+    p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<preset>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
+    p.add_argument("--seeds", type=int, default=1, help="independent seeds trained in one vmapped program")
+    p.add_argument("--window50", action="store_true", help="50-step windows: transition_window=50, policy_rollouts=1")
+    p.add_argument("--keep", type=int, default=3, help="checkpoints to keep")
+    p.add_argument("--checkpoint-every", type=int, default=1, help="iterations between checkpoints")
+    p.add_argument("--no-progress", action="store_true", help="no progress line")
+    p.add_argument("--json", action="store_true", help="print final.json on stdout")
+    add_debug_flag(p)
+    fields = p.add_argument_group("config fields (default: the preset's value)")
+    for f in dataclasses.fields(TrainConfig):
+        kind = {bool: _bool, int: int, float: float, str: str}[type(f.default)]
+        extra = {"choices": TARGET_MODES} if f.name == "targets" else {}
+        fields.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=kind, default=None, **extra)
+    return p
+
+
+def config_from_args(args) -> TrainConfig:
+    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    if args.window50:
+        overrides.setdefault("transition_window", 50)
+        overrides.setdefault("policy_rollouts", 1)
+    return preset(args.preset, **overrides)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from jaxtp.runner import TrainingStopped, load_config, run_training
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {args.seeds}")
+    out = args.out or Path("runs") / args.preset
+    if args.resume:
+        saved, seeds = load_config(out)
+        explicit = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+        cfg = dataclasses.replace(saved, **explicit)
+        n_seeds = seeds if args.seeds == 1 else args.seeds
+    else:
+        cfg, n_seeds = config_from_args(args), args.seeds
+    try:
+        final = run_training(cfg, out, n_seeds=n_seeds, resume=args.resume, keep=args.keep,
+                             checkpoint_every=args.checkpoint_every, progress=not args.no_progress)
+    except TrainingStopped as exc:
+        print(f"stopped: {exc}", file=sys.stderr)
+        return 3
+    if args.json:
+        print(json.dumps(final))
+    else:
+        print(f"run written to {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)
