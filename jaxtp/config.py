@@ -144,7 +144,7 @@ def validate(cfg: TrainConfig) -> None:
 PRESETS: dict[str, dict] = {
     "paper": {},
     "quick": dict(
-        iterations=40,
+        iterations=100,
         transition_hidden=128,
         policy_hidden=128,
         transition_batches=10,
@@ -152,7 +152,8 @@ PRESETS: dict[str, dict] = {
         policy_batches=10,
         policy_batch_size=64,
         transition_lr=2e-3,
-        policy_lr=1e-3,
+        policy_lr=5e-4,
+        policy_delay=8,
     ),
     "tiny": dict(
         iterations=6,

@@ -14,6 +14,7 @@ from typing import Any
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxtp.envs import plane
@@ -79,4 +80,5 @@ def gamma_sweep(key, controller, ctrl_params, env_params, gammas_deg: jax.Array)
 def sweep_gammas(step_deg: float = 15.0) -> jax.Array:
     """-180 .. 180 inclusive in ``step_deg`` steps (25 angles for 15 degrees)."""
     n = int(round(360.0 / step_deg))
-    return jnp.linspace(-180.0, 180.0, n + 1)
+    # float64 then float32, so the angles are exact (float32 linspace gives -59.99999...).
+    return jnp.asarray(np.linspace(-180.0, 180.0, n + 1), jnp.float32)

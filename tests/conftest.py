@@ -1,0 +1,88 @@
+"""Shared fixtures: paper parameters, the LQR and a few evaluation results computed once."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from jaxtp import evaluate as ev
+from jaxtp.baselines.lqr import LQRController
+from jaxtp.envs import plane
+from jaxtp.rollout import rollout
+
+# Compiled functions shared by several test modules (each jit object compiles separately, and
+# compiling is most of the test time on a small machine).
+ROLLOUT = jax.jit(rollout, static_argnums=1)  # (key, controller, ctrl_params, env_params, state)
+VRESET = jax.jit(jax.vmap(plane.reset, in_axes=(0, None)))  # (keys [N], params)
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenLoop:
+    """A test controller playing a fixed action sequence ``params [T, 2]`` (carry = step)."""
+
+    def init_carry(self, params):
+        return jnp.zeros((), jnp.int32)
+
+    def act(self, params, carry, obs, target, key):
+        return params[carry], carry + 1
+
+
+@pytest.fixture(scope="session")
+def open_loop() -> OpenLoop:
+    return OpenLoop()
+
+
+@pytest.fixture(scope="session")
+def jit_rollout():
+    return ROLLOUT
+
+
+@pytest.fixture(scope="session")
+def vreset():
+    return VRESET
+
+
+@pytest.fixture(scope="session")
+def params() -> plane.EnvParams:
+    return plane.EnvParams()
+
+
+@pytest.fixture(scope="session")
+def nf_params() -> plane.EnvParams:
+    """The paper's task with every noise switched off."""
+    return plane.EnvParams().noise_free()
+
+
+@pytest.fixture(scope="session")
+def lqr():
+    """``(controller, K [2, 4] float32)``."""
+    return LQRController(), LQRController.params()
+
+
+@pytest.fixture(scope="session")
+def lqr_eval_nf(lqr, nf_params):
+    """Noise-free LQR evaluation at gamma = 0, key 0: ``{"stationary", "moving"}``."""
+    controller, K = lqr
+    return jax.device_get(ev.evaluate_both(jax.random.PRNGKey(0), controller, K, nf_params))
+
+
+@pytest.fixture(scope="session")
+def lqr_eval_noisy(lqr, params):
+    """LQR evaluation with the paper's noise at gamma = 0, key 0."""
+    controller, K = lqr
+    return jax.device_get(ev.evaluate_both(jax.random.PRNGKey(0), controller, K, params))
+
+
+SWEEP_GAMMAS = (-90.0, -60.0, 0.0, 60.0, 90.0)
+
+
+@pytest.fixture(scope="session")
+def lqr_sweep_nf(lqr, nf_params):
+    """Noise-free LQR ``gamma_sweep`` over ``SWEEP_GAMMAS``: ``(gammas [5], {"stationary": [5, 8],
+    "moving": [5, 8]})``."""
+    controller, K = lqr
+    gammas = jnp.asarray(SWEEP_GAMMAS, jnp.float32)
+    return gammas, jax.device_get(ev.gamma_sweep(jax.random.PRNGKey(0), controller, K, nf_params, gammas))
