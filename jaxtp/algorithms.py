@@ -34,20 +34,31 @@ def teacher_forced(model: TransitionModel, params, ys, us, h0=None):
     """Teacher-forced pass over a sequence (carry reset at its start unless ``h0`` is given).
 
     ``ys [L, B, 4]``, ``us [L, B, 2]`` (time-major) -> ``(h_last [B, H], mu [L, B, 4],
-    logvar [L, B, 4])`` where ``mu[t]`` predicts ``y[t+1] - y[t]``. The input projection is one
-    dot for all steps and the heads one dot over all hidden states; only the GRU recurrence is
-    scanned."""
+    logvar [L, B, 4])`` where ``mu[t]`` predicts ``y[t+1] - y[t]``. Only the GRU recurrence is
+    scanned; the heads are one dot over all hidden states."""
     v = {"params": params}
-    xp = model.apply(v, ys, us, method=TransitionModel.project)  # [L, B, 3H]
     if h0 is None:
         h0 = model.initialize_carry(ys.shape[1:2])
 
-    def advance(h, x):
-        h = model.apply(v, h, x, method=TransitionModel.advance)
+    def advance(h, yu):
+        h = model.apply(v, h, *yu, method=TransitionModel.advance)
         return h, h
 
-    h_last, hs = jax.lax.scan(advance, h0, xp)
+    h_last, hs = jax.lax.scan(advance, h0, (ys, us))
     mu, logvar = model.apply(v, hs, method=TransitionModel.head)
+    return h_last, mu, logvar
+
+
+def warm_up(model: TransitionModel, params, ys, us):
+    """Teacher-forced warm-up that only needs the last prediction: ``(h_last [B, H],
+    mu [B, 4], logvar [B, 4])`` predicting ``y[L] - y[L-1]`` (heads applied once, not per step)."""
+    v = {"params": params}
+
+    def advance(h, yu):
+        return model.apply(v, h, *yu, method=TransitionModel.advance), None
+
+    h_last, _ = jax.lax.scan(advance, model.initialize_carry(ys.shape[1:2]), (ys, us))
+    mu, logvar = model.apply(v, h_last, method=TransitionModel.head)
     return h_last, mu, logvar
 
 
@@ -98,8 +109,8 @@ def imagined_loss(policy_params, transition_params, cfg: TrainConfig, episodes: 
     n = obs.shape[1]
 
     # Warm-up of upsilon on recorded (y, u): independent of pi, so no gradient is needed.
-    h, mu, logvar = jax.lax.stop_gradient(teacher_forced(tmodel, transition_params, obs[:w], action[:w]))
-    x_hat = sample_next(k_first, obs[w - 1], mu[-1], logvar[-1], cfg.imagine_sample_transition)
+    h, mu, logvar = jax.lax.stop_gradient(warm_up(tmodel, transition_params, obs[:w], action[:w]))
+    x_hat = sample_next(k_first, obs[w - 1], mu, logvar, cfg.imagine_sample_transition)
 
     p_carry = pmodel.initialize_carry((n,))
     if cfg.policy_arch != "mlp":  # a recurrent policy warms up on (y, target) too
@@ -135,8 +146,8 @@ def autoregressive_mse(transition_params, cfg: TrainConfig, episodes: Episodes, 
     ys, us, y_next = _tm(episodes.obs[:, :-1]), _tm(episodes.action), _tm(episodes.obs[:, 1:])
     _, mu_all, _ = teacher_forced(model, transition_params, ys, us)
     one_step = jnp.mean((ys + mu_all - y_next) ** 2)
-    h, mu, _ = teacher_forced(model, transition_params, ys[:warmup], us[:warmup])
-    x0 = ys[warmup - 1] + mu[-1]
+    h, mu, _ = warm_up(model, transition_params, ys[:warmup], us[:warmup])
+    x0 = ys[warmup - 1] + mu
 
     def step(carry, u):
         h, x = carry

@@ -40,13 +40,9 @@ class TransitionModel(nn.Module):
         self.mu = nn.Dense(OBS_DIM)
         self.logvar = nn.Dense(OBS_DIM)
 
-    def project(self, y, u):
-        """Gate inputs of ``(y, u)``: ``[..., 3H]`` (one dot; batch a whole sequence at once)."""
-        return self.cell.project_inputs(jnp.concatenate([y, u], -1))
-
-    def advance(self, h, xp):
-        """GRU step from projected inputs: new carry ``[..., H]``."""
-        return self.cell.step_projected(h, xp)
+    def advance(self, h, y, u):
+        """GRU step on ``(y, u)``: new carry ``[..., H]`` (no heads)."""
+        return self.cell(h, jnp.concatenate([y, u], -1))[0]
 
     def head(self, h):
         """``h [..., H] -> (mu^dx [..., 4], log sigma^dx [..., 4])``."""
@@ -55,7 +51,7 @@ class TransitionModel(nn.Module):
 
     def __call__(self, h, y, u):
         """One step: ``(carry, y, u) -> (carry', (mu^dx, log sigma^dx))``."""
-        h = self.advance(h, self.project(y, u))
+        h = self.advance(h, y, u)
         return h, self.head(h)
 
     def initialize_carry(self, batch_shape: tuple[int, ...] = ()):

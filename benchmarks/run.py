@@ -1,0 +1,185 @@
+#!/usr/bin/env python
+"""jaxtp benchmarks: ``make bench`` (full) or ``--smoke`` (seconds, small shapes, for CI).
+
+Each figure is the median of ``--repeats`` timed calls after compilation (min and max kept).
+Writes ``benchmarks/results.json`` (or ``--out``) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from benchmarks import flops  # noqa: E402
+from jaxtp import memory as mem  # noqa: E402
+from jaxtp import train as tr  # noqa: E402
+from jaxtp.config import preset  # noqa: E402
+from jaxtp.envs import plane  # noqa: E402
+from jaxtp.evaluate import gamma_sweep, sweep_gammas  # noqa: E402
+from jaxtp.rollout import rollout  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomController:
+    """Uniform random actions in ``±u_max`` (environment throughput)."""
+
+    u_max: float = 1.0
+
+    def init_carry(self, params):
+        return ()
+
+    def act(self, params, carry, obs, target, key):
+        return jax.random.uniform(key, (2,), minval=-self.u_max, maxval=self.u_max), carry
+
+
+def timed(fn, *args, repeats: int) -> dict:
+    """Compile + first call, then ``repeats`` timed calls: {median, min, max, compile_s}."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return {"median": statistics.median(times), "min": min(times), "max": max(times), "compile_s": compile_s}
+
+
+def matmul_peak(dtype, n: int, repeats: int) -> float:
+    """GFLOP/s of an ``[n, n] @ [n, n]`` dot in the plain layout (bf16 inputs: f32 accumulation)."""
+    a = jax.random.normal(jax.random.PRNGKey(0), (n, n)).astype(dtype)
+    b = jax.random.normal(jax.random.PRNGKey(1), (n, n)).astype(dtype)
+    f = jax.jit(lambda x, y: jnp.matmul(x, y, preferred_element_type=jnp.float32))
+    return 2 * n**3 / timed(f, a, b, repeats=repeats)["median"] / 1e9
+
+
+def env_throughput(cfg, n_envs: int, ctrl, params, repeats: int) -> dict:
+    env = cfg.env_params()
+
+    @jax.jit
+    def play(key):
+        k_r, k_p = jax.random.split(key)
+        _, states = jax.vmap(plane.reset, in_axes=(0, None))(jax.random.split(k_r, n_envs), env)
+        keys = jax.random.split(k_p, n_envs)
+        return jax.vmap(rollout, in_axes=(0, None, None, None, 0))(keys, ctrl, params, env, states).obs
+
+    t = timed(play, jax.random.PRNGKey(0), repeats=repeats)
+    return {**t, "steps_per_s": n_envs * cfg.episode_steps / t["median"]}
+
+
+def filled_state(cfg):
+    """A training state whose memory holds a full buffer of played episodes."""
+    state = tr.init_train_state(cfg, jax.random.PRNGKey(0))
+    n = min(cfg.memory_size, 64)
+    eps = jax.jit(lambda p, k: tr.play_episodes(dataclasses.replace(cfg, episodes_per_iteration=n), p, k))(
+        state.policy_params, jax.random.PRNGKey(1)
+    )
+    return state.replace(memory=mem.add(state.memory, eps))
+
+
+def batch_times(cfg, repeats: int) -> dict:
+    """Seconds of one Algorithm 2 and one Algorithm 3 update at ``cfg``'s batch sizes."""
+    one = dataclasses.replace(cfg, transition_batches=1, policy_batches=1)
+    state = filled_state(one)
+    a2 = jax.jit(lambda s, k: tr.update_transition(one, s, k))
+    a3 = jax.jit(lambda s, k: tr.update_policy(one, s, k))
+    return {"alg2": timed(a2, state, jax.random.PRNGKey(2), repeats=repeats),
+            "alg3": timed(a3, state, jax.random.PRNGKey(3), repeats=repeats)}
+
+
+def iteration_time(cfg, repeats: int) -> dict:
+    state = filled_state(cfg)
+    step = jax.jit(lambda s: tr.train_iteration(cfg, s))  # not donated: the same state is reused
+    return timed(step, state, repeats=repeats)
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__, "jaxlib": jax.lib.__version__ if hasattr(jax.lib, "__version__") else jax.__version__,
+            "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "python": platform.python_version()}
+
+
+def run(smoke: bool, repeats: int) -> dict:
+    if smoke:
+        paper = preset("tiny", transition_batch_size=16, policy_batch_size=16, transition_batches=2, policy_batches=2)
+        n_envs, mm = 16, 256
+    else:
+        paper, n_envs, mm = preset("paper"), 1024, 2048
+    w50 = dataclasses.replace(paper, transition_window=50, policy_rollouts=1)
+    res: dict = {"smoke": smoke, "repeats": repeats, "machine": machine()}
+    res["fp32_peak_gflops"] = matmul_peak(jnp.float32, mm, repeats)
+    res["bf16_peak_gflops"] = matmul_peak(jnp.bfloat16, mm, repeats)
+    st = tr.init_train_state(paper, jax.random.PRNGKey(0))
+    res["env_steps_per_s"] = env_throughput(paper, n_envs, RandomController(), (), repeats)["steps_per_s"]
+    res["env_steps_per_s_with_policy"] = env_throughput(
+        paper, n_envs, tr.policy_controller(paper, False), st.policy_params, repeats)["steps_per_s"]
+    detail = {}
+    for name, cfg in (("", paper), ("_window50", w50)):
+        b = batch_times(cfg, repeats)
+        res[f"alg2_batch_s{name}"], res[f"alg3_batch_s{name}"] = b["alg2"]["median"], b["alg3"]["median"]
+        detail[f"alg2{name}"], detail[f"alg3{name}"] = b["alg2"], b["alg3"]
+        res[f"alg2_gflop{name}"], res[f"alg3_gflop{name}"] = flops.alg2_batch(cfg) / 1e9, flops.alg3_batch(cfg) / 1e9
+    for alg in ("alg2", "alg3"):
+        res[f"{alg}_fraction_of_fp32_peak"] = res[f"{alg}_gflop"] / res[f"{alg}_batch_s"] / res["fp32_peak_gflops"]
+    it_repeats = repeats if smoke else max(1, repeats // 3)
+    it = iteration_time(paper, it_repeats)
+    res["iteration_s"], res["compile_s"] = it["median"], it["compile_s"]
+    detail["iteration"] = it
+    it50 = iteration_time(w50, it_repeats)
+    res["iteration_s_window50"] = it50["median"]
+    detail["iteration_window50"] = it50
+    res["paper_run_s_extrapolated"] = res["iteration_s"] * paper.iterations
+    res["paper_run_s_extrapolated_window50"] = res["iteration_s_window50"] * paper.iterations
+    ctrl = tr.policy_controller(paper, True)
+    sweep = jax.jit(lambda p: gamma_sweep(jax.random.PRNGKey(0), ctrl, p, paper.env_params(), sweep_gammas()))
+    res["gamma_sweep_s"] = timed(sweep, st.policy_params, repeats=repeats)["median"]
+    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    res["detail"] = detail
+    return res
+
+
+KEYS = ("env_steps_per_s", "env_steps_per_s_with_policy", "alg2_batch_s", "alg3_batch_s", "alg2_batch_s_window50",
+        "alg3_batch_s_window50", "iteration_s", "iteration_s_window50", "paper_run_s_extrapolated", "fp32_peak_gflops",
+        "bf16_peak_gflops", "alg2_fraction_of_fp32_peak", "alg3_fraction_of_fp32_peak", "compile_s", "peak_rss_mb",
+        "gamma_sweep_s")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--smoke", action="store_true", help="tiny shapes, one repeat: checks the harness, not speed")
+    p.add_argument("--repeats", type=int, default=None, help="timed repeats per figure (default 5; smoke 1)")
+    p.add_argument("--out", type=Path, default=Path(__file__).with_name("results.json"))
+    args = p.parse_args(argv)
+    repeats = args.repeats or (1 if args.smoke else 5)
+    res = run(args.smoke, repeats)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=2))
+    width = max(map(len, KEYS))
+    for k in KEYS:
+        print(f"{k:<{width}}  {res[k]:>14.4g}")
+    print(f"machine: {res['machine']}\nwritten to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
