@@ -58,6 +58,7 @@ class TrainConfig:
     imagine_sample_policy: bool = True  # reparametrized action sample (True) or the mean
     grad_clip: float = 0.0  # global-norm clipping of both models' gradients; 0 = off
     matmul_dtype: str = "float32"  # bfloat16: bf16 GRU dots with float32 accumulation
+    data_parallel: bool = True  # split each batch of episodes over all devices (no-op on one)
     max_bad_updates: int = 5  # consecutive non-finite updates tolerated per model before stopping
     # --- metrics ---
     ar_horizon: int = 100  # auto-regressive prediction horizon of the prediction metric

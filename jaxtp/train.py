@@ -20,12 +20,14 @@ import optax
 from flax import struct
 
 from jaxtp import algorithms as alg
+from jaxtp import faults  # test-only fault switch (JAXTP_FAULT); a no-op unless set
 from jaxtp import memory as mem
 from jaxtp.config import TrainConfig
 from jaxtp.envs import plane
 from jaxtp.evaluate import _evaluate
 from jaxtp.models import PolicyController
 from jaxtp.rollout import rollout
+from jaxtp.sharding import constrain_batch
 
 
 @struct.dataclass
@@ -94,8 +96,9 @@ def update_transition(cfg: TrainConfig, state: TrainState, key):
     def batch(carry, k):
         params, opt = carry
         k_s, k_l = jax.random.split(k)
-        episodes = mem.sample(k_s, state.memory, cfg.transition_batch_size)
+        episodes = constrain_batch(mem.sample(k_s, state.memory, cfg.transition_batch_size), cfg.data_parallel)
         loss_fn = lambda p, kk: alg.transition_loss(p, cfg, episodes, kk)  # noqa: E731
+        loss_fn = faults.wrap_loss("transition", loss_fn, state.iteration)  # test-only fault hook
         params, opt, loss, mse, gnorm = _update(loss_fn, params, opt, tx, k_l)
         return (params, opt), (loss, mse, gnorm)
 
@@ -116,8 +119,9 @@ def update_policy(cfg: TrainConfig, state: TrainState, key):
     def batch(carry, k):
         params, opt = carry
         k_s, k_l = jax.random.split(k)
-        episodes = mem.sample(k_s, state.memory, cfg.policy_batch_size)
+        episodes = constrain_batch(mem.sample(k_s, state.memory, cfg.policy_batch_size), cfg.data_parallel)
         loss_fn = lambda p, kk: (alg.imagined_loss(p, t_params, cfg, episodes, kk), ())  # noqa: E731
+        loss_fn = faults.wrap_loss("policy", loss_fn, state.iteration)  # test-only fault hook
         params, opt, loss, _, gnorm = _update(loss_fn, params, opt, tx, k_l)
         return (params, opt), (loss, gnorm)
 
