@@ -5,6 +5,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PRESET ?= paper
 OUT ?=
+# XLA's persistent compilation cache: tests and scripts that compile the same programs in
+# separate processes (subprocess tests, resumed runs) compile them once.
+export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.jax_cache
 
 .PHONY: setup test test-fast reproduce bench bench-smoke clean
 
@@ -36,4 +39,4 @@ bench-smoke: $(STAMP)
 	$(PY) benchmarks/run.py --smoke --out /tmp/jaxtp-bench-smoke.json
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) build *.egg-info .pytest_cache .jax_cache
