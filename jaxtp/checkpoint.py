@@ -1,10 +1,16 @@
 """Crash-safe checkpoints of a whole training state.
 
 Layout: ``<run>/checkpoints/ckpt_<iteration:06d>/`` holding ``state.msgpack`` (the state as
-Flax msgpack) and ``manifest.json`` (iteration, byte size and SHA-256 of the state, the metrics
-so far). A checkpoint is written into a temporary directory and renamed into place, so a crash
-leaves either the old set or the new one; a truncated or bit-flipped one fails its checksum and
-``restore_latest`` falls back to the previous one with a warning.
+Flax msgpack: both models' parameters, both optimizer states, the episode memory, the RNG key
+and the iteration counter) and ``manifest.json`` (iteration, byte size and SHA-256 of the state,
+the metrics so far, the run's config, and a SHA-256 of the manifest itself).
+
+A checkpoint is written into a temporary directory, fsynced and renamed into place, so a crash
+at any moment leaves either the old set or the new one (a killed writer's temporary directory
+is ignored and removed by the next save). Only the newest ``keep`` are kept, older ones being
+deleted only after the new one is in place. A truncated or bit-flipped checkpoint fails its
+checksums and ``restore_latest`` falls back to the previous one with a ``CheckpointWarning``;
+a valid checkpoint whose arrays do not fit the run (another config) raises ``CheckpointMismatch``.
 """
 
 from __future__ import annotations
@@ -12,21 +18,37 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
-import tempfile
+import time
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
+import jax
+import numpy as np
 from flax import serialization
+
+from jaxtp import faults
 
 STATE_FILE = "state.msgpack"
 MANIFEST_FILE = "manifest.json"
 PREFIX = "ckpt_"
+FORMAT = 1
+_NAME = re.compile(rf"^{PREFIX}\d+$")
+_SCRATCH = (".tmp-", ".old-")
 
 
 class CheckpointError(ValueError):
     """No usable checkpoint, or one that does not match the run."""
+
+
+class CheckpointMismatch(CheckpointError):
+    """An intact checkpoint that belongs to another configuration (never fallen back from)."""
+
+
+class CheckpointWarning(UserWarning):
+    """A damaged checkpoint was skipped in favour of an older one."""
 
 
 def _fsync_dir(path: Path) -> None:
@@ -37,34 +59,71 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def save(ckpt_dir: Path, iteration: int, state: Any, metrics: list[dict], keep: int = 3) -> Path:
-    """Write the checkpoint of ``iteration`` atomically and keep only the newest ``keep``."""
+def _manifest_digest(manifest: dict) -> str:
+    body = {k: v for k, v in manifest.items() if k != "manifest_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _write_file(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _remove_scratch(ckpt_dir: Path) -> None:
+    """Temporary directories of a writer that was killed mid-save (only one writer: the lock)."""
+    for p in ckpt_dir.iterdir():
+        if p.name.startswith(_SCRATCH):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def save(ckpt_dir: Path, iteration: int, state: Any, metrics: list[dict], keep: int = 3,
+         info: dict | None = None) -> Path:
+    """Write the checkpoint of ``iteration`` atomically and keep only the newest ``keep``.
+
+    ``info`` (JSON-able, e.g. the config) is stored in the manifest. On any error (a full disk,
+    a read-only directory) nothing of the new checkpoint remains and the older ones are intact."""
+    if keep < 1:
+        raise ValueError(f"keep must be at least 1, got {keep}")
     ckpt_dir = Path(ckpt_dir)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
+    _remove_scratch(ckpt_dir)
     blob = serialization.to_bytes(state)
     manifest = {
+        "format": FORMAT,
         "iteration": int(iteration),
         "bytes": len(blob),
         "sha256": hashlib.sha256(blob).hexdigest(),
         "metrics": metrics,
+        "info": info or {},
     }
-    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=ckpt_dir))
+    manifest["manifest_sha256"] = _manifest_digest(manifest)
+    final = ckpt_dir / f"{PREFIX}{iteration:06d}"
+    tmp = ckpt_dir / f".tmp-{final.name}-{os.getpid()}-{time.time_ns()}"
+    os.mkdir(tmp)  # (not mkdtemp: the umask decides the mode, as for any directory)
+    old = None
     try:
-        for name, data in ((STATE_FILE, blob), (MANIFEST_FILE, json.dumps(manifest).encode())):
-            with open(tmp / name, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-        final = ckpt_dir / f"{PREFIX}{iteration:06d}"
-        if final.exists():
-            shutil.rmtree(final)
+        faults.checkpoint_write(iteration, "write")
+        _write_file(tmp / STATE_FILE, blob)
+        _write_file(tmp / MANIFEST_FILE, json.dumps(manifest).encode())
+        _fsync_dir(tmp)
+        faults.checkpoint_write(iteration, "publish")
+        if final.exists():  # re-saving an iteration (after a fallback): move the old one aside first
+            old = ckpt_dir / f".old-{final.name}"
+            shutil.rmtree(old, ignore_errors=True)
+            os.rename(final, old)
         os.rename(tmp, final)
         _fsync_dir(ckpt_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and not final.exists():
+            os.rename(old, final)
         raise
-    for old in list_checkpoints(ckpt_dir)[:-keep]:
+    if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+    for stale in list_checkpoints(ckpt_dir)[:-keep]:
+        shutil.rmtree(stale, ignore_errors=True)
     return final
 
 
@@ -73,40 +132,78 @@ def list_checkpoints(ckpt_dir: Path) -> list[Path]:
     ckpt_dir = Path(ckpt_dir)
     if not ckpt_dir.is_dir():
         return []
-    return sorted(p for p in ckpt_dir.iterdir() if p.is_dir() and p.name.startswith(PREFIX))
+    return sorted(p for p in ckpt_dir.iterdir() if p.is_dir() and _NAME.match(p.name))
 
 
-def verify(path: Path) -> dict:
-    """The manifest of a checkpoint whose state matches its size and checksum, else raise."""
+def _load(path: Path) -> tuple[dict, bytes]:
+    path = Path(path)
     try:
         manifest = json.loads((path / MANIFEST_FILE).read_text())
         blob = (path / STATE_FILE).read_bytes()
     except (OSError, ValueError) as exc:
         raise CheckpointError(f"checkpoint {path} is unreadable: {exc}") from None
+    if not isinstance(manifest, dict) or manifest.get("manifest_sha256") != _manifest_digest(manifest):
+        raise CheckpointError(f"checkpoint {path} is damaged (manifest checksum mismatch)")
     if len(blob) != manifest.get("bytes") or hashlib.sha256(blob).hexdigest() != manifest.get("sha256"):
-        raise CheckpointError(f"checkpoint {path} is damaged (size or checksum mismatch)")
-    return manifest
+        raise CheckpointError(f"checkpoint {path} is damaged (state size or checksum mismatch)")
+    return manifest, blob
+
+
+def verify(path: Path) -> dict:
+    """The manifest of a checkpoint whose manifest and state match their sizes and checksums,
+    else ``CheckpointError``."""
+    return _load(path)[0]
+
+
+def _signature(x) -> tuple:
+    return np.shape(x), str(x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype)
+
+
+def _check_like(path: Path, template: Any, state: Any) -> None:
+    want, want_def = jax.tree_util.tree_flatten_with_path(template)
+    got, got_def = jax.tree_util.tree_flatten_with_path(state)
+    if want_def != got_def:
+        raise CheckpointMismatch(f"checkpoint {path} holds a differently structured state than this run's config")
+    for (kp, a), (_, b) in zip(want, got):
+        sa, sb = _signature(a), _signature(b)
+        if sa != sb:
+            raise CheckpointMismatch(
+                f"checkpoint {path} does not match this run's config: {jax.tree_util.keystr(kp)} has shape "
+                f"{sb[0]} {sb[1]} there but {sa[0]} {sa[1]} here"
+            )
+
+
+def _decode(path: Path, template: Any, blob: bytes) -> Any:
+    try:
+        state = serialization.from_bytes(template, blob)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise CheckpointMismatch(f"checkpoint {path} does not match this run's config: {exc}") from None
+    _check_like(path, template, state)
+    return state
 
 
 def restore(path: Path, template: Any) -> tuple[Any, dict]:
     """``(state, manifest)`` of one verified checkpoint, shaped like ``template``."""
-    manifest = verify(path)
-    try:
-        state = serialization.from_bytes(template, (path / STATE_FILE).read_bytes())
-    except (ValueError, KeyError, TypeError) as exc:
-        raise CheckpointError(f"checkpoint {path} does not match this run's config: {exc}") from None
-    return state, manifest
+    manifest, blob = _load(path)
+    return _decode(path, template, blob), manifest
 
 
-def restore_latest(ckpt_dir: Path, template: Any) -> tuple[Any, dict, Path]:
-    """The newest valid checkpoint; damaged newer ones are skipped with a warning."""
+def restore_latest(ckpt_dir: Path, template: Any, check: Callable[[dict], None] | None = None
+                   ) -> tuple[Any, dict, Path]:
+    """The newest valid checkpoint; damaged newer ones are skipped with a ``CheckpointWarning``.
+
+    ``check(manifest)`` runs on the chosen checkpoint's manifest before its state is read; its
+    exceptions, like ``CheckpointMismatch``, propagate (they are not damage)."""
     candidates = list_checkpoints(ckpt_dir)
     if not candidates:
         raise CheckpointError(f"no checkpoint in {ckpt_dir}")
     for path in reversed(candidates):
         try:
-            state, manifest = restore(path, template)
-            return state, manifest, path
+            manifest, blob = _load(path)
         except CheckpointError as exc:
-            warnings.warn(f"{exc}; falling back to an older checkpoint", stacklevel=2)
+            warnings.warn(f"{exc}; falling back to an older checkpoint", CheckpointWarning, stacklevel=2)
+            continue
+        if check is not None:
+            check(manifest)
+        return _decode(path, template, blob), manifest, path
     raise CheckpointError(f"every checkpoint in {ckpt_dir} is damaged")

@@ -85,6 +85,8 @@ def play_episodes(cfg: TrainConfig, policy_params, key) -> mem.Episodes:
 
 def _update(loss_fn, params, opt_state, tx, key):
     (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, key)
+    # A non-finite loss discards the update even when its gradients happen to be finite.
+    grads = jax.tree.map(lambda g: jnp.where(jnp.isfinite(loss), g, jnp.nan), grads)
     updates, opt_state = tx.update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state, loss, aux, optax.global_norm(grads)
 

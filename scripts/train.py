@@ -7,6 +7,11 @@
 
 Every config field is a flag (``--policy-lr 1e-3``, ``--targets moving``, ...); see ``--help``.
 Writes DIR/config.json, DIR/metrics.csv, DIR/checkpoints/, DIR/final.json.
+
+Exit status: 0 done; 2 bad input, a run directory in use, or a file that cannot be written (one
+line; ``--debug`` for the traceback); 3 stopped after ``--max-bad-updates`` non-finite updates in
+a row; 130 / 143 stopped by SIGINT / SIGTERM after checkpointing the current iteration (the
+message says how to resume).
 """
 
 from __future__ import annotations
@@ -77,7 +82,7 @@ def main(argv=None) -> int:
                              checkpoint_every=args.checkpoint_every, progress=not args.no_progress)
     except TrainingStopped as exc:
         print(f"stopped: {exc}", file=sys.stderr)
-        return 3
+        return exc.exit_code
     if args.json:
         print(json.dumps(final))
     else:
