@@ -1,0 +1,142 @@
+"""Every number the report shows, computed from the two runs: evaluations of the early and the
+final policies (gamma 0 and the perturbation angle), auto-regressive predictions, gamma sweeps
+of both models, the LQR and the open-loop lower bound, and the LQR's state evolution.
+
+Evaluations use each run's evaluation key and noise (``jaxtp.train.evaluation_key``), so the
+final policy's J here equals the last row of the run's ``metrics.csv``; the LQR is evaluated
+with the stationary run's key (the runner's LQR reference does the same per run).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import numpy as np
+
+from jaxtp import evaluate as ev
+from jaxtp.baselines import open_loop
+from jaxtp.baselines.lqr import LQRController
+from jaxtp.envs import plane
+from jaxtp.report.lqr_states import LQRStates, lqr_state_evolution
+from jaxtp.report.predictions import ARPrediction, ar_prediction
+from jaxtp.report.runs_view import RunView
+from jaxtp.train import evaluation_key, policy_controller
+from jaxtp.validation import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """What the report computes beyond the runs themselves."""
+
+    gamma_step: float = 15.0  # the gamma sweep's grid, -180 .. 180
+    perturb_gamma: float = 60.0  # the perturbation of the prediction and trajectory figures
+    open_loop_steps: int = open_loop.DEFAULT_STEPS  # Adam steps of the lower bound
+    open_loop_lr: float = open_loop.DEFAULT_LR
+    example_target: int = 1  # the episode (target index) shown in the prediction figure
+    tail_fraction: float = 0.1  # prediction MSE claims average the last tenth of the iterations
+    gif_stride: int = 4  # animate every 4th step
+
+    def validate(self) -> "Settings":
+        if not (self.gamma_step > 0 and 180.0 % self.gamma_step == 0):
+            raise ConfigError(f"gamma step must divide 180 degrees, got {self.gamma_step!r}")
+        if self.open_loop_steps < 1:
+            raise ConfigError(f"open-loop steps must be positive, got {self.open_loop_steps!r}")
+        if not 0 <= self.example_target < ev.N_TARGETS:
+            raise ConfigError(f"example target must be in [0, {ev.N_TARGETS}), got {self.example_target!r}")
+        return self
+
+
+@dataclasses.dataclass
+class ModelNumbers:
+    """One learned model (a training regime): evaluations ``{"stationary", "moving"}``."""
+
+    final: dict
+    early: dict
+    perturbed: dict  # the final policy at ``perturb_gamma``
+    ar_final: ARPrediction
+    ar_early: ARPrediction
+    ar_perturbed: ARPrediction  # the final model on the episodes played at ``perturb_gamma``
+    sweep: dict  # gamma_sweep: {"stationary": [G, 8], "moving": [G, 8]}
+
+
+@dataclasses.dataclass
+class ReportData:
+    settings: Settings
+    views: dict[str, RunView]
+    models: dict[str, ModelNumbers]
+    env: plane.EnvParams  # the evaluation task at gamma = 0 (noise as in training)
+    gammas: np.ndarray  # [G]
+    lqr: dict
+    lqr_perturbed: dict
+    lqr_sweep: dict
+    lower_bound_sweep: dict
+    lower_bound: dict[str, float]  # mean J at gamma = 0
+    lqr_states: LQRStates
+    timings: dict[str, float]
+
+    def gamma_index(self, gamma: float) -> int:
+        idx = np.flatnonzero(np.isclose(self.gammas, gamma))
+        if idx.size == 0:
+            raise KeyError(f"gamma {gamma} is not on the sweep grid")
+        return int(idx[0])
+
+
+def _get(tree):
+    return jax.device_get(tree)
+
+
+def _model_numbers(view: RunView, gammas, settings: Settings) -> ModelNumbers:
+    cfg = view.config
+    env = cfg.env_params().replace(rotation_deg=0.0)
+    key = evaluation_key(view.final_state)
+    ctrl = policy_controller(cfg, deterministic=True)
+    final_p, early_p = view.final_state.policy_params, view.early_state.policy_params
+    final = _get(ev.evaluate_both(key, ctrl, final_p, env))
+    early = _get(ev.evaluate_both(key, ctrl, early_p, env))
+    perturbed = _get(ev.evaluate_both(key, ctrl, final_p, env.replace(rotation_deg=settings.perturb_gamma)))
+    return ModelNumbers(
+        final=final,
+        early=early,
+        perturbed=perturbed,
+        ar_final=ar_prediction(cfg, view.final_state.transition_params, final),
+        ar_early=ar_prediction(cfg, view.early_state.transition_params, early),
+        ar_perturbed=ar_prediction(cfg, view.final_state.transition_params, perturbed),
+        sweep=_get(ev.gamma_sweep(key, ctrl, final_p, env, gammas)),
+    )
+
+
+def compute(views: dict[str, RunView], settings: Settings) -> ReportData:
+    """All the report's numbers (numpy leaves)."""
+    settings.validate()
+    timings: dict[str, float] = {}
+    gammas = np.asarray(ev.sweep_gammas(settings.gamma_step), np.float32)
+    models = {}
+    for name, view in views.items():
+        t0 = time.time()
+        models[name] = _model_numbers(view, gammas, settings)
+        timings[f"evaluate_{name}_s"] = time.time() - t0
+
+    t0 = time.time()
+    base = views["stationary"]
+    env = base.config.env_params().replace(rotation_deg=0.0)
+    key = evaluation_key(base.final_state)
+    lqr_ctrl, K = LQRController(float(env.u_max)), LQRController.params(float(env.kappa))
+    lqr = _get(ev.evaluate_both(key, lqr_ctrl, K, env))
+    lqr_perturbed = _get(ev.evaluate_both(key, lqr_ctrl, K, env.replace(rotation_deg=settings.perturb_gamma)))
+    lqr_sweep = _get(ev.gamma_sweep(key, lqr_ctrl, K, env, gammas))
+    states = lqr_state_evolution(env)
+    timings["lqr_s"] = time.time() - t0
+
+    t0 = time.time()
+    lb_sweep = _get(open_loop.lower_bound_sweep(env, gammas, settings.open_loop_steps, settings.open_loop_lr))
+    timings["lower_bound_s"] = time.time() - t0
+    data = ReportData(
+        settings=settings, views=views, models=models, env=env, gammas=gammas, lqr=lqr,
+        lqr_perturbed=lqr_perturbed, lqr_sweep=lqr_sweep, lower_bound_sweep=lb_sweep, lower_bound={},
+        lqr_states=states, timings=timings,
+    )
+    i0 = data.gamma_index(0.0)
+    data.lower_bound = {c: float(np.mean(lb_sweep[c][i0])) for c in ("stationary", "moving")}
+    return data

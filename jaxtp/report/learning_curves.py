@@ -1,0 +1,71 @@
+"""The paper's figure "Model performance improves during learning": the transition model's
+prediction MSE (one-step and auto-regressive) and the policy's J on stationary and moving
+targets against training iterations, for both training regimes, with the LQR's J (dotted: red
+stationary, green moving) and the open-loop lower bound (dash-dotted)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxtp.report import canvas
+from jaxtp.report_io import write_csv
+
+COLUMNS = ("pred_mse_1step", "pred_mse_ar", "J_stationary", "J_moving", "lqr_J_stationary", "lqr_J_moving")
+
+
+def curves(rows: list[dict]) -> dict[str, np.ndarray]:
+    """Columns of one run's metrics rows (sorted by iteration) as arrays."""
+    rows = sorted(rows, key=lambda r: r["iteration"])
+    out = {"iteration": np.asarray([r["iteration"] for r in rows], np.int64)}
+    for c in COLUMNS:
+        out[c] = np.asarray([float(r.get(c, np.nan)) for r in rows], np.float64)
+    return out
+
+
+def write_learning_csv(path, metrics: dict[str, list[dict]], lower_bound: dict[str, float]):
+    """``regime,iteration,<COLUMNS>,lower_bound_stationary,lower_bound_moving``."""
+    rows = []
+    for regime, run_rows in metrics.items():
+        c = curves(run_rows)
+        for k, it in enumerate(c["iteration"]):
+            rows.append([regime, int(it), *[c[name][k] for name in COLUMNS],
+                         lower_bound["stationary"], lower_bound["moving"]])
+    header = ["regime", "iteration", *COLUMNS, "lower_bound_stationary", "lower_bound_moving"]
+    return write_csv(path, header, rows)
+
+
+REGIME_STYLE = {"stationary": dict(color=canvas.COLOURS["policy_stationary"]),
+                "moving": dict(color=canvas.COLOURS["policy_moving"])}
+
+
+def plot_learning_curves(path, metrics: dict[str, list[dict]], lower_bound: dict[str, float],
+                         episodes_per_iteration: int):
+    """Top: one-step and AR prediction MSE of both regimes (log scale). Bottom: J of the model
+    trained on stationary (left) and on moving targets (right), evaluated on both target kinds."""
+    fig = canvas.new_figure("learning_curves")
+    axes = fig.subplots(2, 2)
+    xlabel = canvas.iteration_label(episodes_per_iteration)
+    for ax, col, title in ((axes[0, 0], "pred_mse_1step", "one-step prediction MSE"),
+                           (axes[0, 1], "pred_mse_ar", "auto-regressive prediction MSE (100 steps)")):
+        for regime, run_rows in metrics.items():
+            c = curves(run_rows)
+            ax.plot(c["iteration"], c[col], "-", lw=1.5, label=f"trained on {regime} targets", **REGIME_STYLE[regime])
+        ax.set_yscale("log")
+        ax.set_title(title, fontsize="medium")
+        ax.set_ylabel("MSE [(state units)²]")
+    for ax, regime in zip(axes[1], metrics):
+        c = curves(metrics[regime])
+        for cond in ("stationary", "moving"):
+            colour = canvas.COLOURS[cond]
+            ax.plot(c["iteration"], c[f"J_{cond}"], "-", color=colour, lw=1.5, label=f"policy, {cond} targets")
+            ax.axhline(float(np.nanmean(c[f"lqr_J_{cond}"])), color=colour, ls=":", lw=1.8, label=f"LQR, {cond}")
+            ax.axhline(lower_bound[cond], color=colour, ls="-.", lw=1.0, alpha=0.8, label=f"lower bound, {cond}")
+        ax.set_yscale("log")
+        ax.set_title(f"policy J, model trained on {regime} targets", fontsize="medium")
+        ax.set_ylabel(canvas.J_LABEL)
+    for ax in axes.ravel():
+        ax.set_xlabel(xlabel)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="x-small")
+    fig.suptitle("Learning curves (evaluation on the 8-target task after every iteration)")
+    return canvas.save_png(fig, path)

@@ -1,0 +1,170 @@
+#!/usr/bin/env python
+"""Reproduce the paper's Results section: train on stationary and on moving targets, then write
+a report with every figure, the claims table and the numbers behind them.
+
+    python scripts/reproduce.py                          # preset paper, report in results/paper/
+    python scripts/reproduce.py --preset quick           # a few minutes per model on 2 CPU cores
+    python scripts/reproduce.py --from results/quick     # the report again from existing runs, no training
+
+Runs go to OUT/runs/stationary and OUT/runs/moving (an interrupted reproduction resumes them);
+the report is OUT/report.md with OUT/results.json, OUT/figures/ and OUT/data/ (CSV).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from jaxtp.cli import ArgumentParser, add_debug_flag, run_main  # noqa: E402
+from jaxtp.config import PRESETS, TrainConfig, preset  # noqa: E402
+from jaxtp.validation import ConfigError  # noqa: E402
+
+# Cheaper report settings for the test preset (the open-loop lower bound is the costly part).
+REPORT_SETTINGS = {"tiny": dict(open_loop_steps=100)}
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="reproduce.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default paper)")
+    p.add_argument("--out", type=Path, default=None, help="report directory (default results/<preset>, or --from DIR)")
+    p.add_argument("--from", dest="from_dir", type=Path, default=None, metavar="DIR",
+                   help="reuse the runs in DIR (DIR/runs/stationary and DIR/runs/moving); no training")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines while training")
+    # Hidden knobs for tests and experiments.
+    p.add_argument("--override", action="append", default=[], metavar="FIELD=VALUE", help=argparse.SUPPRESS)
+    p.add_argument("--open-loop-steps", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--gamma-step", type=float, default=None, help=argparse.SUPPRESS)
+    add_debug_flag(p)
+    return p
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise ConfigError(f"expected true or false, got {text!r}")
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["iterations=3", ...]`` -> ``{"iterations": 3}`` typed by ``TrainConfig``'s fields."""
+    fields = {f.name: type(f.default) for f in dataclasses.fields(TrainConfig)}
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in fields:
+            raise ConfigError(f"--override must be FIELD=VALUE with a config field, got {item!r}")
+        kind = fields[name]
+        try:
+            out[name] = _parse_bool(value) if kind is bool else kind(value)
+        except ValueError:
+            raise ConfigError(f"--override {name} needs a {kind.__name__}, got {value!r}") from None
+    return out
+
+
+def _iterations_done(run_dir: Path) -> int:
+    from jaxtp import checkpoint as ckpt
+
+    for path in reversed(ckpt.list_checkpoints(run_dir / "checkpoints")):
+        try:
+            return int(ckpt.verify(path)["iteration"])
+        except ckpt.CheckpointError:
+            continue
+    return 0
+
+
+def _snapshot(run_dir: Path, iteration: int) -> Path:
+    """Copy the checkpoint of ``iteration`` into ``<run>/snapshots/`` (atomically, by rename)."""
+    from jaxtp import checkpoint as ckpt
+
+    src = run_dir / "checkpoints" / f"{ckpt.PREFIX}{iteration:06d}"
+    ckpt.verify(src)
+    snaps = run_dir / "snapshots"
+    snaps.mkdir(exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=snaps))
+    shutil.copytree(src, tmp / "c")
+    final = snaps / src.name
+    os.rename(tmp / "c", final)
+    tmp.rmdir()
+    return final
+
+
+def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
+    """Train (or resume) one run, keeping a snapshot of the early iteration on the way."""
+    from jaxtp import checkpoint as ckpt
+    from jaxtp.report.runs_view import early_iteration
+    from jaxtp.runner import run_training
+
+    early = early_iteration(cfg.iterations)
+    exists = (run_dir / "config.json").is_file()
+    if not ckpt.list_checkpoints(run_dir / "snapshots"):
+        done = _iterations_done(run_dir) if exists else 0
+        if done < early:
+            print(f"training {run_dir} to the early iteration {early}", file=sys.stderr)
+            run_training(cfg, run_dir, resume=exists, stop_after=early, progress=progress)
+            exists, done = True, early
+        if done == early:
+            _snapshot(run_dir, early)
+        else:
+            print(f"warning: {run_dir} is past iteration {early} without a snapshot; the report uses its "
+                  "earliest kept checkpoint as 'early'", file=sys.stderr)
+    print(f"training {run_dir} to iteration {cfg.iterations}", file=sys.stderr)
+    run_training(cfg, run_dir, resume=exists, progress=progress)
+
+
+def main(argv=None) -> int:
+    t0 = time.time()
+    args = build_parser().parse_args(argv)
+    name = args.preset or "paper"
+    overrides = parse_overrides(args.override)
+    settings_kw = dict(REPORT_SETTINGS.get(name, {}))
+    if args.open_loop_steps is not None:
+        settings_kw["open_loop_steps"] = args.open_loop_steps
+    if args.gamma_step is not None:
+        settings_kw["gamma_step"] = args.gamma_step
+
+    from jaxtp.report import Settings, build_report
+    from jaxtp.report.runs_view import REGIMES, load_views, run_dirs
+
+    settings = Settings(**settings_kw).validate()
+    wall = {}
+    if args.from_dir is not None:
+        if overrides:
+            raise ConfigError("--override changes training and cannot be combined with --from")
+        dirs = run_dirs(args.from_dir)
+        out = args.out or args.from_dir
+        label = f"{args.preset} (report settings), runs from {args.from_dir}" if args.preset else None
+    else:
+        cfgs = {r: preset(name, **{**overrides, "targets": r}) for r in REGIMES}
+        out = args.out or Path("results") / name
+        dirs = {r: out / "runs" / r for r in REGIMES}
+        from jaxtp.runner import TrainingStopped
+
+        for r in REGIMES:
+            t = time.time()
+            try:
+                train_regime(cfgs[r], dirs[r], progress=not args.no_progress)
+            except TrainingStopped as exc:
+                print(f"stopped: {exc}", file=sys.stderr)
+                return getattr(exc, "exit_code", 3)
+            wall[f"this invocation: training {r}"] = time.time() - t
+        label = name
+    views = load_views(dirs=dirs)
+    results = build_report(out, views, settings, preset=label, wall=wall)
+    for c in results["claims"]:
+        print(f"{'holds        ' if c['holds'] else 'does not hold'}  {c['claim']}")
+    print(f"report written to {Path(out) / 'report.md'} ({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)

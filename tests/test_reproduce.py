@@ -1,0 +1,290 @@
+"""scripts/reproduce.py end to end with the tiny preset: every file of the report, figures that
+decode with the expected size and are not blank, finite numbers for every claim, numbers that
+agree with the runs, ``--from`` without training, and one-line errors with exit status 2.
+
+The tiny reproduction runs ONCE per test session (module fixture, a temporary directory, the
+real script in a subprocess); ``--from`` reuses it. Both share a temporary JAX compilation
+cache so the second run does not compile everything again."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from jaxtp.report import canvas, claims as cl
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "reproduce.py"
+ITERATIONS = 3  # tiny preset, shortened further for the test
+FIGURES = ("eval_task", "learning_curves", "predictions", "predictions_moving", "trajectories", "gamma_sweep",
+           "lqr_states")
+CSVS = ("eval_task", "learning_curves", "predictions", "trajectories", "gamma_sweep", "lqr_states", "reaching")
+CLAIM_IDS = {"approaches_lqr_stationary", "approaches_lqr_moving", "stationary_lower_mse", "stationary_better_J",
+             "predictions_diverge", "fail_beyond_90", "track_lqr", "lqr_overshoot"}
+MIN_VARIANCE = 100.0  # grey-level variance of a PNG; a blank (single-colour) canvas has 0
+
+
+def _run(args, env, timeout=900):
+    t0 = time.time()
+    proc = subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+    return proc, time.time() - t0
+
+
+@pytest.fixture(scope="module")
+def jax_env(tmp_path_factory):
+    env = dict(os.environ)
+    env.update(JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax-cache")),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    return env
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory, jax_env):
+    """``(out, proc, seconds)`` of one tiny reproduction."""
+    out = tmp_path_factory.mktemp("reproduce") / "tiny"
+    proc, seconds = _run(["--preset", "tiny", "--out", str(out), "--no-progress", "--override",
+                          f"iterations={ITERATIONS}", "--open-loop-steps", "30"], jax_env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc, seconds
+
+
+@pytest.fixture(scope="module")
+def results(reproduced):
+    return json.loads((reproduced[0] / "results.json").read_text())
+
+
+def _read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@pytest.mark.slow
+def test_every_file_is_written_and_the_location_printed(reproduced):
+    out, proc, _ = reproduced
+    for name in ("report.md", "results.json"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 500, name
+    for name in FIGURES:
+        assert (out / "figures" / f"{name}.png").is_file(), name
+    assert (out / "figures" / "reaching.gif").is_file()
+    for name in CSVS:
+        rows = _read_csv(out / "data" / f"{name}.csv")
+        assert len(rows) > 5, name
+    for regime in ("stationary", "moving"):
+        run = out / "runs" / regime
+        assert json.loads((run / "config.json").read_text())["config"]["targets"] == regime
+        assert len(_read_csv(run / "metrics.csv")) == ITERATIONS
+        assert (run / "snapshots" / "ckpt_000001" / "manifest.json").is_file()  # the early state
+    assert proc.stdout.strip().splitlines()[-1].startswith(f"report written to {out / 'report.md'}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", FIGURES)
+def test_png_decodes_with_the_expected_size_and_is_not_blank(reproduced, name):
+    path = reproduced[0] / "figures" / f"{name}.png"
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(path) as im:
+        im.verify()
+    with Image.open(path) as im:
+        assert im.size == canvas.pixel_size(name)
+        grey = np.asarray(im.convert("L"), np.float64)
+    assert grey.var() > MIN_VARIANCE, (name, grey.var())
+    assert np.unique(grey).size > 20
+
+
+@pytest.mark.slow
+def test_gif_is_animated(reproduced):
+    with Image.open(reproduced[0] / "figures" / "reaching.gif") as im:
+        assert im.format == "GIF" and im.n_frames > 10
+        im.seek(0)
+        first = np.asarray(im.convert("L"), np.float64)
+        im.seek(im.n_frames - 1)
+        last = np.asarray(im.convert("L"), np.float64)
+    assert first.var() > MIN_VARIANCE
+    assert np.abs(first - last).mean() > 0.1  # the agents moved
+
+
+@pytest.mark.slow
+def test_results_json_has_finite_numbers_for_every_claim(results):
+    claims = results["claims"]
+    assert {c["id"] for c in claims} == CLAIM_IDS
+    for c in claims:
+        assert c["claim"] and c["paper"] and isinstance(c["holds"], bool)
+        assert c["measured"], c["id"]
+        assert all(_finite(v) for v in c["measured"].values()), c
+    for cond in ("stationary", "moving"):
+        assert _finite(results["lower_bound"]["gamma0"][cond])
+        assert _finite(results["lqr"]["gamma0"][cond]["J"])
+    assert _finite(results["overshoot_pct"])
+    assert all(_finite(v) for v in results["wall_times_s"].values())
+    assert results["config"]["runs"]["stationary"]["iterations"] == ITERATIONS
+    assert len(results["gamma_sweep"]["gammas_deg"]) == 25  # -180 .. 180 in 15 degree steps
+
+
+@pytest.mark.slow
+def test_numbers_agree_with_the_runs_and_the_verdicts_with_the_numbers(reproduced, results):
+    out = reproduced[0]
+    for regime in ("stationary", "moving"):
+        last = _read_csv(out / "runs" / regime / "metrics.csv")[-1]
+        pol = results["policy"][f"trained_on_{regime}"]
+        assert (pol["early_iteration"], pol["final_iteration"]) == (1, ITERATIONS)
+        for cond in ("stationary", "moving"):
+            assert pol["final"][cond]["J"] == pytest.approx(float(last[f"J_{cond}"]), rel=1e-5)
+            assert results["lower_bound"]["gamma0"][cond] < results["lqr"]["gamma0"][cond]["J"]
+        assert pol["pred_mse"]["final"]["ar"] == pytest.approx(float(last["pred_mse_ar"]), rel=1e-4)
+    by_id = {c["id"]: c for c in results["claims"]}
+    for cond in ("stationary", "moving"):
+        m = by_id[f"approaches_lqr_{cond}"]["measured"]
+        assert m["ratio_policy_to_LQR"] == pytest.approx(m["J_policy"] / m["J_LQR"])
+        assert by_id[f"approaches_lqr_{cond}"]["holds"] == (m["ratio_policy_to_LQR"] <= cl.APPROACH_RATIO)
+    o = by_id["lqr_overshoot"]
+    assert o["holds"] == (o["measured"]["overshoot_pct"] <= cl.OVERSHOOT_PCT)
+    assert o["measured"]["overshoot_pct"] == results["lqr_state_evolution"]["overshoot_pct"]
+
+
+@pytest.mark.slow
+def test_report_md_shows_figures_claims_config_and_wall_times(reproduced, results):
+    out = reproduced[0]
+    text = (out / "report.md").read_text()
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert set(images) == {f"figures/{n}.png" for n in FIGURES} | {"figures/reaching.gif"}
+    assert all((out / p).is_file() for p in images)
+    for i, c in enumerate(results["claims"], 1):
+        verdict = "holds" if c["holds"] else "does not hold"
+        assert f"{i}. *{c['claim']}* — {verdict}." in text
+    for heading in ("## Claims", "## Wall times", "## Configuration", "### Where we differ and why"):
+        assert heading in text
+    assert f"| iterations ⚠ | {ITERATIONS} | {ITERATIONS} | 150 |" in text
+
+
+@pytest.mark.slow
+def test_from_regenerates_the_report_without_training(reproduced, results, jax_env):
+    out, _, first_seconds = reproduced
+    runs = out / "runs"
+    before = {p: p.stat().st_mtime_ns for p in runs.rglob("*") if p.is_file()}
+    for gone in ("report.md", "results.json"):
+        (out / gone).unlink()
+    shutil.rmtree(out / "figures")
+    proc, seconds = _run(["--from", str(out), "--open-loop-steps", "30", "--preset", "tiny"], jax_env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "training" not in proc.stderr
+    after = {p: p.stat().st_mtime_ns for p in runs.rglob("*") if p.is_file()}
+    assert after == before  # no run file written (metrics.csv, checkpoints, final.json)
+    assert seconds < first_seconds
+    again = json.loads((out / "results.json").read_text())
+    for cond in ("stationary", "moving"):
+        assert again["policy"]["trained_on_stationary"]["final"][cond]["J"] == \
+            results["policy"]["trained_on_stationary"]["final"][cond]["J"]
+    assert [c["holds"] for c in again["claims"]] == [c["holds"] for c in results["claims"]]
+    assert all((out / "figures" / f"{n}.png").is_file() for n in FIGURES)
+    assert proc.stdout.strip().splitlines()[-1].startswith(f"report written to {out / 'report.md'}")
+
+
+# ------------------------------------------------------------------------------------------
+# Errors and the training plan (fast)
+
+
+def test_from_a_directory_without_runs_exits_2_with_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--from", str(tmp_path)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "holds no runs" in lines[0] and str(tmp_path) in lines[0], proc.stderr
+    assert not (tmp_path / "report.md").exists()
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("reproduce_script", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _exit_code(script, argv, capsys):
+    from jaxtp.cli import run_main
+
+    with pytest.raises(SystemExit) as exc:
+        run_main(script.main, argv)
+    return exc.value.code, capsys.readouterr().err.strip().splitlines()
+
+
+def test_user_errors_exit_2(script, tmp_path, capsys):
+    (tmp_path / "runs" / "stationary").mkdir(parents=True)
+    (tmp_path / "runs" / "stationary" / "config.json").write_text("{}")
+    code, err = _exit_code(script, ["--from", str(tmp_path)], capsys)
+    assert code == 2 and len(err) == 1 and "moving" in err[0]
+    code, err = _exit_code(script, ["--from", str(tmp_path / "nope")], capsys)
+    assert code == 2 and len(err) == 1 and "nope" in err[0]
+    code, err = _exit_code(script, ["--preset", "huge", "--out", str(tmp_path / "x")], capsys)
+    assert code == 2 and "huge" in err[-1]
+    code, err = _exit_code(script, ["--override", "iterationz=3", "--out", str(tmp_path / "y")], capsys)
+    assert code == 2 and "iterationz" in err[-1]
+    code, err = _exit_code(script, ["--override", "iterations=three", "--out", str(tmp_path / "y")], capsys)
+    assert code == 2 and "three" in err[-1]
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_parse_overrides_types_the_values(script):
+    assert script.parse_overrides(["iterations=3", "policy_lr=1e-3", "imagine-sample-policy=false", "targets=mixed"]) \
+        == {"iterations": 3, "policy_lr": 1e-3, "imagine_sample_policy": False, "targets": "mixed"}
+
+
+class _FakeTraining:
+    """Stands in for run_training: records the calls and writes what a real run leaves behind
+    (config.json, a checkpoint per iteration reached)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, cfg, run_dir, resume=False, stop_after=None, progress=True, **kw):
+        from jaxtp import checkpoint as ckpt
+
+        run_dir = Path(run_dir)
+        assert resume == (run_dir / "config.json").is_file()  # resume exactly when a run exists
+        self.calls.append((resume, stop_after))
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.json").write_text("{}")
+        end = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
+        ckpt.save(run_dir / "checkpoints", end, {"w": np.zeros(2)}, [], keep=3)
+        return {}
+
+
+def test_training_keeps_an_early_snapshot_and_resumes(script, tmp_path, monkeypatch):
+    import jaxtp.runner
+    from jaxtp.config import preset
+
+    fake = _FakeTraining()
+    monkeypatch.setattr(jaxtp.runner, "run_training", fake)
+    cfg = preset("tiny", iterations=40)
+    run = tmp_path / "run"
+    script.train_regime(cfg, run, progress=False)
+    assert fake.calls == [(False, 20), (True, None)]  # iteration 20: the paper's "early"
+    assert [p.name for p in (run / "snapshots").iterdir()] == ["ckpt_000020"]
+    fake.calls.clear()
+    script.train_regime(cfg, run, progress=False)  # a finished or interrupted run: just resume
+    assert fake.calls == [(True, None)]
+    # A run interrupted before the early iteration goes on to it first.
+    run2 = tmp_path / "run2"
+    fake(cfg, run2, stop_after=7)
+    fake.calls.clear()
+    script.train_regime(cfg, run2, progress=False)
+    assert fake.calls == [(True, 20), (True, None)]
+    assert (run2 / "snapshots" / "ckpt_000020").is_dir()
