@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli import ArgumentParser, add_debug_flag, run_main  # noqa: E402
+from jaxtp.cli import ArgumentParser, add_debug_flag, parse_bool, run_main  # noqa: E402
 from jaxtp.config import PRESETS, TrainConfig, preset  # noqa: E402
 from jaxtp.validation import ConfigError  # noqa: E402
 
@@ -46,14 +46,6 @@ def build_parser() -> ArgumentParser:
     return p
 
 
-def _parse_bool(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise ConfigError(f"expected true or false, got {text!r}")
-
-
 def parse_overrides(items: list[str]) -> dict:
     """``["iterations=3", ...]`` -> ``{"iterations": 3}`` typed by ``TrainConfig``'s fields."""
     fields = {f.name: type(f.default) for f in dataclasses.fields(TrainConfig)}
@@ -65,7 +57,7 @@ def parse_overrides(items: list[str]) -> dict:
             raise ConfigError(f"--override must be FIELD=VALUE with a config field, got {item!r}")
         kind = fields[name]
         try:
-            out[name] = _parse_bool(value) if kind is bool else kind(value)
+            out[name] = parse_bool(value) if kind is bool else kind(value)
         except ValueError:
             raise ConfigError(f"--override {name} needs a {kind.__name__}, got {value!r}") from None
     return out

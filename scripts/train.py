@@ -23,16 +23,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli import ArgumentParser, add_debug_flag, run_main  # noqa: E402
+from jaxtp.cli import ArgumentParser, add_debug_flag, parse_bool, run_main  # noqa: E402
 from jaxtp.config import PRESETS, TARGET_MODES, TrainConfig, preset  # noqa: E402
-
-
-def _bool(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"expected true or false, got {text!r}")
 
 
 def build_parser() -> ArgumentParser:
@@ -49,7 +41,7 @@ def build_parser() -> ArgumentParser:
     add_debug_flag(p)
     fields = p.add_argument_group("config fields (default: the preset's value)")
     for f in dataclasses.fields(TrainConfig):
-        kind = {bool: _bool, int: int, float: float, str: str}[type(f.default)]
+        kind = {bool: parse_bool, int: int, float: float, str: str}[type(f.default)]
         extra = {"choices": TARGET_MODES} if f.name == "targets" else {}
         fields.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=kind, default=None, **extra)
     return p
