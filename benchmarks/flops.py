@@ -33,11 +33,12 @@ def alg2_batch(cfg: TrainConfig) -> int:
 
 
 def alg3_batch(cfg: TrainConfig) -> int:
-    """One policy update: forward-only warm-up (w GRU steps, one head), then r imagined steps
-    of transition + policy, forward and backward."""
+    """One policy update: forward-only warm-up (w GRU steps, one head), then r imagined steps:
+    the transition forward and backward to its inputs only (its weights are constants: 2x),
+    the policy forward and backward (3x)."""
     H = cfg.transition_hidden
     rollouts = cfg.policy_rollouts or len(cfg.rollout_starts)
     n = cfg.policy_batch_size * rollouts
     warm = cfg.warmup_steps * gru_step(6, H) + transition_head(H, H)
-    imagine = cfg.unroll_steps * 3 * (gru_step(6, H) + transition_head(H, H) + policy_step(cfg))
+    imagine = cfg.unroll_steps * (2 * (gru_step(6, H) + transition_head(H, H)) + 3 * policy_step(cfg))
     return n * (warm + imagine)
