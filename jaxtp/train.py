@@ -83,12 +83,16 @@ def play_episodes(cfg: TrainConfig, policy_params, key) -> mem.Episodes:
     return mem.Episodes(obs=traj.obs, target=traj.target, action=jnp.clip(traj.action, -cfg.u_max, cfg.u_max))
 
 
+def _global_norm(tree):
+    return jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(tree)))
+
+
 def _update(loss_fn, params, opt_state, tx, key):
     (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, key)
     # A non-finite loss discards the update even when its gradients happen to be finite.
     grads = jax.tree.map(lambda g: jnp.where(jnp.isfinite(loss), g, jnp.nan), grads)
     updates, opt_state = tx.update(grads, opt_state, params)
-    return optax.apply_updates(params, updates), opt_state, loss, aux, optax.global_norm(grads)
+    return optax.apply_updates(params, updates), opt_state, loss, aux, _global_norm(grads)
 
 
 def update_transition(cfg: TrainConfig, state: TrainState, key):
