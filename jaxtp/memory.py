@@ -41,7 +41,10 @@ def init_memory(capacity: int, episode_steps: int) -> Memory:
 def add(memory: Memory, episodes: Episodes) -> Memory:
     """Write a batch ``[E, ...]`` of episodes (``E <= capacity``) at the ring pointer."""
     E, M = episodes.obs.shape[0], memory.capacity
-    chex.assert_equal_shape_suffix([episodes.obs, memory.data.obs], 2)
+    for name in ("obs", "target", "action"):
+        new, buf = getattr(episodes, name), getattr(memory.data, name)
+        if new.shape[1:] != buf.shape[1:]:
+            raise ValueError(f"episodes.{name} must have shape [E, {', '.join(map(str, buf.shape[1:]))}], got {new.shape}")
     if E > M:
         raise ValueError(f"cannot add {E} episodes to a memory of capacity {M}")
     idx = (memory.ptr + jnp.arange(E)) % M

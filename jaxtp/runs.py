@@ -25,10 +25,10 @@ class SavedRun:
 
     def seed_state(self, index: int = 0):
         """The TrainState of seed ``index`` (no seed axis)."""
-        if self.seeds == 1:
-            return self.state
         if not 0 <= index < self.seeds:
             raise ConfigError(f"seed index {index} out of range for a run of {self.seeds} seeds")
+        if self.seeds == 1:
+            return self.state
         return jax.tree.map(lambda a: a[index], self.state)
 
     def metric_rows(self, seed_index: int = 0) -> list[dict]:

@@ -196,10 +196,14 @@ def train_iteration(cfg: TrainConfig, state: TrainState) -> tuple[TrainState, di
     return state, metrics
 
 
-@functools.lru_cache(maxsize=None)
 def jit_iteration(cfg: TrainConfig, n_seeds: int = 0):
     """The jitted iteration for ``cfg`` (compiled once per config); ``n_seeds > 0`` vmaps it over
     a leading seed axis of the state. The input state is donated."""
+    return _jit_iteration(cfg, int(n_seeds))
+
+
+@functools.lru_cache(maxsize=None)
+def _jit_iteration(cfg: TrainConfig, n_seeds: int):
     fn = functools.partial(train_iteration, cfg)
     if n_seeds:
         fn = jax.vmap(fn)

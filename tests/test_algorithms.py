@@ -142,6 +142,7 @@ def test_transition_loss_is_the_one_step_nll_and_mse(state, eps):
     np.testing.assert_allclose(one_step, mse, rtol=1e-5)
 
 
+@pytest.mark.slow  # its own compile; keeps the fast set small
 def test_transition_loss_with_windows_uses_one_window_per_episode(state, eps):
     cfg = dataclasses.replace(CFG, transition_window=8)
     loss, mse = TRANSITION_LOSS(state.transition_params, cfg, eps, jax.random.PRNGKey(3))
@@ -197,6 +198,7 @@ def test_imagined_loss_depends_on_the_policy_and_the_key(state, eps):
     assert same == base
 
 
+@pytest.mark.slow  # its own compile; keeps the fast set small
 def test_imagined_loss_deterministic_imagination_and_gru_policy(eps):
     cfg = dataclasses.replace(CFG, imagine_sample_transition=False, imagine_sample_policy=False, policy_arch="gru")
     st = init_train_state(cfg, jax.random.PRNGKey(0))

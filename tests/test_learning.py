@@ -26,12 +26,13 @@ from jaxtp.runner import run_training
 from jaxtp.train import evaluation_key, init_train_state, make_train, play_episodes, update_transition
 
 # The smallest, fastest change to the `tiny` preset found to learn (its own values do not: after
-# its 6 iterations the policy drives into a wall, J ~ 5). Upsilon must first learn that an
-# action reaches the velocity one step later (the GRU has to remember u_{t-1}); with batches
-# of 16 episodes and 32 hidden units it does not within a few hundred updates, so pi gets no
-# useful gradient. Seeds 0, 1, 2, 4 reach J < 1.1 after 30 iterations, seed 3 stays near 3.8.
+# its 6 iterations the policy drives into a wall, J ~ 5.3 against 2.8 for doing nothing).
+# Upsilon must first learn that an action reaches the velocity one step later (the GRU has to
+# remember u_{t-1}); with batches of 16 episodes and 32 hidden units it does not within a few
+# hundred updates, so pi gets no useful gradient. Seed 0 reaches J ~ 0.73 after 40 iterations
+# (about 40 s here); of seeds 0-4, seed 3 does not learn within 40 iterations (J ~ 3.8).
 TINY_LEARNS = dict(
-    iterations=30,
+    iterations=40,
     policy_delay=8,
     transition_hidden=64,
     policy_hidden=64,
@@ -136,6 +137,8 @@ def test_tiny_budget_policy_beats_doing_nothing():
     J = np.asarray(metrics["J_stationary"])
     J0 = zero_action_J(cfg, evaluation_key(state))  # the same evaluation episodes (noise)
     np.testing.assert_allclose(J0, cfg.dt * cfg.episode_steps * 0.7, rtol=0.02)  # ~2.8
+    print(f"tiny-learns: J_stationary {J[-1]:.4f} (untrained {J[cfg.policy_delay - 1]:.4f}, doing nothing {J0:.4f}), "
+          f"J_moving {float(np.asarray(metrics['J_moving'])[-1]):.4f}")
     assert np.isnan(np.asarray(metrics["policy_loss"])[: cfg.policy_delay]).all()
     assert J[-1] < 0.5 * J0, f"J after {cfg.iterations} iterations {J[-1]:.3f}, doing nothing {J0:.3f}"
     assert J[-1] < 0.5 * J[cfg.policy_delay - 1]  # and much better than the untrained policy

@@ -179,6 +179,7 @@ def test_fused_gru_equals_flax_gru_over_a_20_step_scan():
     assert np.std(np.asarray(hs_fused[-1])) > 0.05
 
 
+@pytest.mark.slow  # keeps the fast set small
 def test_fused_gru_bfloat16_is_close_to_float32():
     n_in = 6
     _, p = _random_flax_gru_params(jax.random.PRNGKey(5), n_in, H)

@@ -1,6 +1,6 @@
 """Algorithm 1's pieces (jaxtp.train) and the runner around them (jaxtp.runner): which model an
-update touches, Algorithm 2 learning the dynamics, one whole iteration, policy_delay, resume
-and multi-seed runs reproducing single uninterrupted runs."""
+update touches, one whole iteration, policy_delay, the scanned ``make_train``, resume and
+multi-seed runs reproducing single uninterrupted runs. (Learning itself: tests/test_learning.py.)"""
 
 from __future__ import annotations
 

@@ -95,11 +95,11 @@ def test_resume_on_a_directory_without_a_run_exits_2(train_main, capsys, tmp_pat
     assert what == "empty" or not out.exists()  # not created
 
 
-SLOW = pytest.mark.slow  # each subprocess pays a JAX import; two stay in the fast set
+SLOW = pytest.mark.slow  # each subprocess pays a JAX import; one stays in the fast set
 
 
 @pytest.mark.parametrize("args, shown", [
-    (["--preset", "tiny", "--transition-batch-size", "0"], "transition_batch_size"),
+    pytest.param(["--preset", "tiny", "--transition-batch-size", "0"], "transition_batch_size", marks=SLOW),
     pytest.param(["--preset", "tiny", "--warmup-steps", "150", "--unroll-steps", "60"], "warmup_steps + unroll_steps",
                  marks=SLOW),
     pytest.param(["--preset", "tiny", "--policy-lr", "-0.5"], "-0.5", marks=SLOW),
