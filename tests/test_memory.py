@@ -67,7 +67,14 @@ def test_add_a_full_capacity_batch_and_too_many():
 def test_add_rejects_another_episode_length():
     m = mem.init_memory(3, T)
     bad = mem.Episodes(obs=jnp.zeros((1, T + 2, 4)), target=jnp.zeros((1, T + 2, 4)), action=jnp.zeros((1, T + 1, 2)))
-    with pytest.raises(AssertionError):
+    with pytest.raises(ValueError, match="episodes.obs"):
+        mem.add(m, bad)
+
+
+def test_add_rejects_a_wrong_field_shape_naming_it():
+    m = mem.init_memory(3, T)
+    bad = mem.Episodes(obs=jnp.zeros((1, T + 1, 4)), target=jnp.zeros((1, T + 1, 2)), action=jnp.zeros((1, T, 2)))
+    with pytest.raises(ValueError, match="episodes.target"):
         mem.add(m, bad)
 
 
