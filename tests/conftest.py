@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -86,3 +88,12 @@ def lqr_sweep_nf(lqr, nf_params):
     controller, K = lqr
     gammas = jnp.asarray(SWEEP_GAMMAS, jnp.float32)
     return gammas, jax.device_get(ev.gamma_sweep(jax.random.PRNGKey(0), controller, K, nf_params, gammas))
+
+
+def load_script(path):
+    """Import a script under ``scripts/`` as a module (its ``main`` can run in-process)."""
+    path = Path(path)
+    spec = importlib.util.spec_from_file_location(f"script_{path.stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import csv
 import errno
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 from jaxtp import checkpoint as ckpt
 from jaxtp import run_files, runner
@@ -27,9 +27,7 @@ E2E_CFG = preset("tiny", iterations=3)  # as in tests/test_checkpoint.py: one co
 
 @pytest.fixture(scope="module")
 def train_main():
-    spec = importlib.util.spec_from_file_location("train_script", ROOT / "scripts" / "train.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script(ROOT / "scripts" / "train.py")
     return mod.main
 
 

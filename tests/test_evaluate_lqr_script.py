@@ -6,7 +6,6 @@ real script with the venv's python to check exit codes, stdout and stderr end to
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import subprocess
 import sys
@@ -14,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 from PIL import Image
 
 from jaxtp import report_io
@@ -28,9 +28,7 @@ GAMMAS_ARG = "-90,-60,0,60,90"  # the conftest sweep, so the compiled sweep is s
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("evaluate_lqr_script", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script(SCRIPT)
     return mod
 
 

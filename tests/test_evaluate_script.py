@@ -5,7 +5,6 @@ status end to end."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import load_script
 
 from jaxtp import checkpoint as ckpt
 from jaxtp import eval_cli
@@ -32,9 +32,7 @@ GAMMAS_ARG = "-90,-60,0,60,90"  # the conftest sweep
 
 
 def _load(name, path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script(path)
     return mod
 
 

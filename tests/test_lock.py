@@ -3,7 +3,6 @@ script); a lock left by a killed or finished process is recognised as stale and 
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import signal
 import subprocess
@@ -11,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 from jaxtp.run_lock import LOCK_FILE
 from jaxtp.runner import RunLock, run_training, save_config
@@ -26,9 +26,7 @@ HOLDER = (
 
 
 def _train_main():
-    spec = importlib.util.spec_from_file_location("train_script", ROOT / "scripts" / "train.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script(ROOT / "scripts" / "train.py")
     return mod.main
 
 

@@ -5,13 +5,13 @@ naming the bad value."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 from jaxtp.cli import run_main
 from jaxtp.runner import FINAL_KEYS
@@ -27,9 +27,7 @@ def _run(*args, timeout=300):
 
 @pytest.fixture(scope="module")
 def train_main():
-    spec = importlib.util.spec_from_file_location("train_script_for_tests", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script(SCRIPT)
     return mod.main
 
 
