@@ -97,3 +97,17 @@ def load_script(path):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def assert_exits_2_with_one_line(main, argv, capsys, shown: str) -> None:
+    """``run_main(main, argv)`` exits 2, prints nothing on stdout and one line naming ``shown``."""
+    from jaxtp.cli import run_main
+
+    with pytest.raises(SystemExit) as exc:
+        run_main(main, argv)
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert shown in lines[0]

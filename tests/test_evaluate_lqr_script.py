@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_script
+from conftest import assert_exits_2_with_one_line, load_script
 from PIL import Image
 
 from jaxtp import report_io
@@ -179,14 +179,7 @@ def test_script_without_sweep_has_no_sweep_outputs(script, capsys, tmp_path):
     ],
 )
 def test_script_bad_input_exits_2_with_one_line(script, capsys, argv, shown):
-    with pytest.raises(SystemExit) as exc:
-        run_main(script.main, argv)
-    assert exc.value.code == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1, captured.err
-    assert shown in lines[0]
+    assert_exits_2_with_one_line(script.main, argv, capsys, shown)
 
 
 def test_script_out_path_that_is_a_file_exits_2(script, capsys, tmp_path):

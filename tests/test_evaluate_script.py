@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import load_script
+from conftest import assert_exits_2_with_one_line, load_script
 
 from jaxtp import checkpoint as ckpt
 from jaxtp import eval_cli
@@ -215,14 +215,7 @@ def test_a_run_without_checkpoints_exits_2(script, capsys, tmp_path):
     (["--bogus"], "--bogus"),
 ])
 def test_bad_input_exits_2_with_one_line(script, capsys, run_dir, argv, shown):
-    with pytest.raises(SystemExit) as exc:
-        run_main(script.main, ["--run", str(run_dir), *argv])
-    assert exc.value.code == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1, captured.err
-    assert shown in lines[0]
+    assert_exits_2_with_one_line(script.main, ["--run", str(run_dir), *argv], capsys, shown)
 
 
 def test_run_is_required(script, capsys):
