@@ -69,13 +69,6 @@ def check_shape(name: str, array, shape: tuple) -> None:
         raise ValueError(f"{name} must have trailing shape {shape}, got {got}")
 
 
-def check_finite(name: str, value) -> None:
-    """Raise ``ValueError`` if a concrete scalar or array holds NaN/Inf."""
-    arr = _concrete(value)
-    if arr is not None and not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-
-
 def is_finite_number(value) -> bool:
     try:
         return math.isfinite(float(value))

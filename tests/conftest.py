@@ -99,8 +99,9 @@ def load_script(path):
     return mod
 
 
-def assert_exits_2_with_one_line(main, argv, capsys, shown: str) -> None:
-    """``run_main(main, argv)`` exits 2, prints nothing on stdout and one line naming ``shown``."""
+def assert_exits_2_with_one_line(main, argv, capsys, shown: str = "") -> str:
+    """``run_main(main, argv)`` exits 2, prints nothing on stdout and one line on stderr that
+    contains ``shown`` and no traceback; returns that line."""
     from jaxtp.cli import run_main
 
     with pytest.raises(SystemExit) as exc:
@@ -110,4 +111,6 @@ def assert_exits_2_with_one_line(main, argv, capsys, shown: str) -> None:
     assert captured.out == ""
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1, captured.err
+    assert "Traceback" not in lines[0]
     assert shown in lines[0]
+    return lines[0]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_script
+from conftest import assert_exits_2_with_one_line, load_script
 
 from jaxtp import checkpoint as ckpt
 from jaxtp import run_files, runner
@@ -42,13 +42,7 @@ def saved_run(tmp_path):
 
 def fails(train_main, capsys, argv) -> str:
     """Run the script in-process; assert status 2 and a single line; return that line."""
-    with pytest.raises(SystemExit) as exc:
-        run_main(train_main, argv)
-    assert exc.value.code == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1, lines
-    assert "Traceback" not in lines[0]
-    return lines[0]
+    return assert_exits_2_with_one_line(train_main, argv, capsys)
 
 
 CASES = {

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import load_script
+from conftest import assert_exits_2_with_one_line, load_script
 
 from jaxtp.run_lock import LOCK_FILE
 from jaxtp.runner import RunLock, run_training, save_config
@@ -102,11 +102,6 @@ def test_unlocked_lock_file_with_a_reused_live_pid_is_taken_over(tmp_path):
 
 
 def test_script_second_writer_message_in_process(holder, capsys):
-    from jaxtp.cli import run_main
-
     run, proc = holder
-    with pytest.raises(SystemExit) as exc:
-        run_main(_train_main(), ["--preset", "tiny", "--out", str(run), "--no-progress"])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"run directory {run} is in use by process {proc.pid}" in err[0]
+    assert_exits_2_with_one_line(_train_main(), ["--preset", "tiny", "--out", str(run), "--no-progress"], capsys,
+                                 f"run directory {run} is in use by process {proc.pid}")
