@@ -24,7 +24,7 @@ from jaxtp import faults  # test-only fault switch (JAXTP_FAULT); a no-op unless
 from jaxtp import memory as mem
 from jaxtp.config import TrainConfig
 from jaxtp.envs import plane
-from jaxtp.evaluate import _evaluate
+from jaxtp.evaluate import evaluate_both
 from jaxtp.models import PolicyController
 from jaxtp.rollout import rollout
 from jaxtp.sharding import constrain_batch
@@ -149,18 +149,10 @@ def evaluation_metrics(cfg: TrainConfig, state: TrainState) -> dict:
     one-step and auto-regressive prediction MSE on those 16 evaluation episodes."""
     env = cfg.env_params().replace(rotation_deg=0.0)
     ctrl = policy_controller(cfg, deterministic=True)
-    key = evaluation_key(state)
-    out = {}
-    trajs = []
-    for mode, moving in (("stationary", False), ("moving", True)):
-        res = _evaluate(key, ctrl, state.policy_params, env, moving)
-        out[f"J_{mode}"] = res.J
-        trajs.append(res.traj)
-    episodes = mem.Episodes(
-        obs=jnp.concatenate([t.obs for t in trajs]),
-        target=jnp.concatenate([t.target for t in trajs]),
-        action=jnp.concatenate([t.action for t in trajs]),
-    )
+    res = evaluate_both(evaluation_key(state), ctrl, state.policy_params, env)
+    out = {f"J_{mode}": r.J for mode, r in res.items()}
+    trajs = [res["stationary"].traj, res["moving"].traj]
+    episodes = mem.Episodes(*(jnp.concatenate([getattr(t, f) for t in trajs]) for f in ("obs", "target", "action")))
     one, ar, _ = alg.autoregressive_mse(state.transition_params, cfg, episodes, cfg.warmup_steps, cfg.ar_horizon)
     out["pred_mse_1step"], out["pred_mse_ar"] = one, ar
     return out
