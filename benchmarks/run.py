@@ -1,8 +1,11 @@
 #!/usr/bin/env python
 """jaxtp benchmarks: ``make bench`` (full) or ``--smoke`` (seconds, small shapes, for CI).
 
-Each figure is the median of ``--repeats`` timed calls after compilation (min and max kept).
-Writes ``benchmarks/results.json`` (or ``--out``) and prints a table.
+Each figure is the median of ``--repeats`` timed calls after compilation (min and max kept);
+compile time is measured apart (``lower().compile()``). Algorithm 2 and 3 batches are timed as
+they run in training: ``--batches-per-call`` batches in one scanned call, divided by that number.
+Figures suffixed ``_bf16`` use ``matmul_dtype="bfloat16"``. Writes ``benchmarks/results.json``
+(or ``--out``) and prints a table.
 """
 
 from __future__ import annotations
@@ -45,11 +48,14 @@ class RandomController:
         return jax.random.uniform(key, (2,), minval=-self.u_max, maxval=self.u_max), carry
 
 
-def timed(fn, *args, repeats: int) -> dict:
-    """Compile + first call, then ``repeats`` timed calls: {median, min, max, compile_s}."""
+def timed(jitted, *args, repeats: int, warmup: bool = True) -> dict:
+    """Compile (timed apart), an untimed warm-up call unless ``warmup=False``, then ``repeats``
+    timed calls: {median, min, max, compile_s}."""
     t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
+    fn = jitted.lower(*args).compile()
     compile_s = time.perf_counter() - t0
+    if warmup:
+        jax.block_until_ready(fn(*args))
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -90,20 +96,26 @@ def filled_state(cfg):
     return state.replace(memory=mem.add(state.memory, eps))
 
 
-def batch_times(cfg, repeats: int) -> dict:
-    """Seconds of one Algorithm 2 and one Algorithm 3 update at ``cfg``'s batch sizes."""
-    one = dataclasses.replace(cfg, transition_batches=1, policy_batches=1)
-    state = filled_state(one)
-    a2 = jax.jit(lambda s, k: tr.update_transition(one, s, k))
-    a3 = jax.jit(lambda s, k: tr.update_policy(one, s, k))
-    return {"alg2": timed(a2, state, jax.random.PRNGKey(2), repeats=repeats),
-            "alg3": timed(a3, state, jax.random.PRNGKey(3), repeats=repeats)}
+def batch_times(cfg, repeats: int, per_call: int) -> dict:
+    """Seconds per Algorithm 2 and per Algorithm 3 update at ``cfg``'s batch sizes, timed as
+    ``per_call`` updates scanned in one call (as in training), divided by ``per_call``."""
+    cfg = dataclasses.replace(cfg, transition_batches=per_call, policy_batches=per_call)
+    state = filled_state(cfg)
+    a2 = jax.jit(lambda s, k: tr.update_transition(cfg, s, k))
+    a3 = jax.jit(lambda s, k: tr.update_policy(cfg, s, k))
+    out = {"alg2": timed(a2, state, jax.random.PRNGKey(2), repeats=repeats),
+           "alg3": timed(a3, state, jax.random.PRNGKey(3), repeats=repeats)}
+    for t in out.values():
+        t.update({k: t[k] / per_call for k in ("median", "min", "max")}, per_call=per_call)
+    return out
 
 
 def iteration_time(cfg, repeats: int) -> dict:
+    """A whole iteration as training runs it: each call allocates (and page-faults) its
+    buffers afresh, so no warm-up call is made."""
     state = filled_state(cfg)
     step = jax.jit(lambda s: tr.train_iteration(cfg, s))  # not donated: the same state is reused
-    return timed(step, state, repeats=repeats)
+    return timed(step, state, repeats=repeats, warmup=False)
 
 
 def machine() -> dict:
@@ -119,14 +131,14 @@ def machine() -> dict:
             "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "python": platform.python_version()}
 
 
-def run(smoke: bool, repeats: int) -> dict:
+def run(smoke: bool, repeats: int, per_call: int = 3) -> dict:
     if smoke:
         paper = preset("tiny", transition_batch_size=16, policy_batch_size=16, transition_batches=2, policy_batches=2)
-        n_envs, mm = 16, 256
+        n_envs, mm, per_call = 16, 256, 1
     else:
         paper, n_envs, mm = preset("paper"), 1024, 2048
     w50 = dataclasses.replace(paper, transition_window=50, policy_rollouts=1)
-    res: dict = {"smoke": smoke, "repeats": repeats, "machine": machine()}
+    res: dict = {"smoke": smoke, "repeats": repeats, "batches_per_call": per_call, "machine": machine()}
     res["fp32_peak_gflops"] = matmul_peak(jnp.float32, mm, repeats)
     res["bf16_peak_gflops"] = matmul_peak(jnp.bfloat16, mm, repeats)
     st = tr.init_train_state(paper, jax.random.PRNGKey(0))
@@ -134,22 +146,20 @@ def run(smoke: bool, repeats: int) -> dict:
     res["env_steps_per_s_with_policy"] = env_throughput(
         paper, n_envs, tr.policy_controller(paper, False), st.policy_params, repeats)["steps_per_s"]
     detail = {}
-    for name, cfg in (("", paper), ("_window50", w50)):
-        b = batch_times(cfg, repeats)
-        res[f"alg2_batch_s{name}"], res[f"alg3_batch_s{name}"] = b["alg2"]["median"], b["alg3"]["median"]
-        detail[f"alg2{name}"], detail[f"alg3{name}"] = b["alg2"], b["alg3"]
-        res[f"alg2_gflop{name}"], res[f"alg3_gflop{name}"] = flops.alg2_batch(cfg) / 1e9, flops.alg3_batch(cfg) / 1e9
-    for alg in ("alg2", "alg3"):
-        res[f"{alg}_fraction_of_fp32_peak"] = res[f"{alg}_gflop"] / res[f"{alg}_batch_s"] / res["fp32_peak_gflops"]
+    for dtype, dname in (("float32", ""), ("bfloat16", "_bf16")):
+        for wname, base in (("", paper), ("_window50", w50)):
+            cfg, name = dataclasses.replace(base, matmul_dtype=dtype), wname + dname
+            b = batch_times(cfg, repeats, per_call)
+            for alg, gflop in (("alg2", flops.alg2_batch(cfg)), ("alg3", flops.alg3_batch(cfg))):
+                res[f"{alg}_batch_s{name}"], detail[f"{alg}{name}"] = b[alg]["median"], b[alg]
+                res[f"{alg}_gflop{wname}"] = gflop / 1e9
+                res[f"{alg}_fraction_of_fp32_peak{name}"] = gflop / 1e9 / b[alg]["median"] / res["fp32_peak_gflops"]
     it_repeats = repeats if smoke else max(1, repeats // 3)
-    it = iteration_time(paper, it_repeats)
-    res["iteration_s"], res["compile_s"] = it["median"], it["compile_s"]
-    detail["iteration"] = it
-    it50 = iteration_time(w50, it_repeats)
-    res["iteration_s_window50"] = it50["median"]
-    detail["iteration_window50"] = it50
-    res["paper_run_s_extrapolated"] = res["iteration_s"] * paper.iterations
-    res["paper_run_s_extrapolated_window50"] = res["iteration_s_window50"] * paper.iterations
+    for cfg, name in ((paper, ""), (w50, "_window50"), (dataclasses.replace(w50, matmul_dtype="bfloat16"), "_window50_bf16")):
+        it = iteration_time(cfg, it_repeats)
+        res[f"iteration_s{name}"], detail[f"iteration{name}"] = it["median"], it
+        res[f"paper_run_s_extrapolated{name}"] = it["median"] * paper.iterations
+    res["compile_s"] = detail["iteration"]["compile_s"]
     ctrl = tr.policy_controller(paper, True)
     sweep = jax.jit(lambda p: gamma_sweep(jax.random.PRNGKey(0), ctrl, p, paper.env_params(), sweep_gammas()))
     res["gamma_sweep_s"] = timed(sweep, st.policy_params, repeats=repeats)["median"]
@@ -162,20 +172,27 @@ KEYS = ("env_steps_per_s", "env_steps_per_s_with_policy", "alg2_batch_s", "alg3_
         "alg3_batch_s_window50", "iteration_s", "iteration_s_window50", "paper_run_s_extrapolated", "fp32_peak_gflops",
         "bf16_peak_gflops", "alg2_fraction_of_fp32_peak", "alg3_fraction_of_fp32_peak", "compile_s", "peak_rss_mb",
         "gamma_sweep_s")
+EXTRA_KEYS = ("alg2_batch_s_bf16", "alg3_batch_s_bf16", "alg2_fraction_of_fp32_peak_bf16",
+              "alg3_fraction_of_fp32_peak_bf16", "alg2_batch_s_window50_bf16", "alg3_batch_s_window50_bf16",
+              "alg2_fraction_of_fp32_peak_window50", "alg3_fraction_of_fp32_peak_window50",
+              "iteration_s_window50_bf16", "paper_run_s_extrapolated_window50", "paper_run_s_extrapolated_window50_bf16")
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--smoke", action="store_true", help="tiny shapes, one repeat: checks the harness, not speed")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per figure (default 5; smoke 1)")
+    p.add_argument("--batches-per-call", type=int, default=3, help="Algorithm 2/3 batches per timed call")
     p.add_argument("--out", type=Path, default=Path(__file__).with_name("results.json"))
     args = p.parse_args(argv)
+    if args.batches_per_call < 1:
+        p.error(f"--batches-per-call must be >= 1, got {args.batches_per_call}")
     repeats = args.repeats or (1 if args.smoke else 5)
-    res = run(args.smoke, repeats)
+    res = run(args.smoke, repeats, args.batches_per_call)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2))
-    width = max(map(len, KEYS))
-    for k in KEYS:
+    width = max(map(len, KEYS + EXTRA_KEYS))
+    for k in KEYS + EXTRA_KEYS:
         print(f"{k:<{width}}  {res[k]:>14.4g}")
     print(f"machine: {res['machine']}\nwritten to {args.out}")
     return 0

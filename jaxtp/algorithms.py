@@ -13,6 +13,7 @@ from jaxtp.config import TrainConfig
 from jaxtp.losses import gaussian_nll, policy_loss
 from jaxtp.memory import Episodes
 from jaxtp.models import TransitionModel, make_policy, sample_action, sample_next
+from jaxtp.models.gru_scan import gru_scan
 
 
 def transition_model(cfg: TrainConfig) -> TransitionModel:
@@ -35,18 +36,13 @@ def teacher_forced(model: TransitionModel, params, ys, us, h0=None):
 
     ``ys [L, B, 4]``, ``us [L, B, 2]`` (time-major) -> ``(h_last [B, H], mu [L, B, 4],
     logvar [L, B, 4])`` where ``mu[t]`` predicts ``y[t+1] - y[t]``. Only the GRU recurrence is
-    scanned; the heads are one dot over all hidden states."""
-    v = {"params": params}
+    scanned (``gru_scan``: the GRU cell's arithmetic with a hand-written backward pass); the
+    heads are one dot over all hidden states."""
     if h0 is None:
         h0 = model.initialize_carry(ys.shape[1:2])
-
-    def advance(h, yu):
-        h = model.apply(v, h, *yu, method=TransitionModel.advance)
-        return h, h
-
-    h_last, hs = jax.lax.scan(advance, h0, (ys, us))
-    mu, logvar = model.apply(v, hs, method=TransitionModel.head)
-    return h_last, mu, logvar
+    hs = gru_scan(params["cell"], h0, jnp.concatenate([ys, us], -1), model.dtype)
+    mu, logvar = model.apply({"params": params}, hs, method=TransitionModel.head)
+    return hs[-1], mu, logvar
 
 
 def warm_up(model: TransitionModel, params, ys, us):

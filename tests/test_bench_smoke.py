@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.run import KEYS  # noqa: E402
+from benchmarks.run import EXTRA_KEYS, KEYS  # noqa: E402
 
 REQUIRED = (
     "env_steps_per_s", "env_steps_per_s_with_policy", "alg2_batch_s", "alg3_batch_s", "alg2_batch_s_window50",
@@ -33,10 +33,11 @@ def test_bench_smoke_writes_every_figure(tmp_path):
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     res = json.loads(out.read_text())
-    for key in REQUIRED:
+    for key in REQUIRED + EXTRA_KEYS:
         assert isinstance(res[key], (int, float)) and math.isfinite(res[key]) and res[key] > 0, (key, res.get(key))
     for key in ("cpu", "cores", "jax", "jaxlib", "device_kind"):
         assert res["machine"][key], key
     for name, d in res["detail"].items():
         assert d["min"] <= d["median"] <= d["max"], name
+        assert d["compile_s"] > 0, name
     assert "alg2_batch_s" in proc.stdout  # the readable table

@@ -12,6 +12,13 @@ dot's output is a whole, contiguous gate and XLA fuses the gate arithmetic into 
 here (batch 1024, 200 steps, H = 256, forward + backward): one fused ``[H, 3H]`` dot whose
 output is sliced per gate takes 8.8 s, a ``[3, H, H]`` batched einsum 14.4 s, and per-gate dots
 3.6 s — slicing the fused output breaks fusion and costs more than the dot.
+
+With ``dtype=bfloat16`` only the hidden-state dots take bf16 inputs (float32 accumulation); the
+input dots stay float32, because the inputs are states whose per-step changes are far below
+bf16's resolution (8 bits: a position of 0.5 is rounded by up to 0.002).
+
+Teacher-forced passes over whole sequences use ``jaxtp.models.gru_scan``, the same arithmetic
+with a hand-written backward pass.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ class FusedGRUCell(nn.Module):
 
     features: int
     in_features: int
-    dtype: jnp.dtype = jnp.float32  # matmul input dtype (bfloat16: float32 accumulation)
+    dtype: jnp.dtype = jnp.float32  # hidden-state matmul input dtype (bfloat16: float32 accumulation)
 
     def setup(self):
         H, n_in = self.features, self.in_features
@@ -40,7 +47,7 @@ class FusedGRUCell(nn.Module):
 
     def __call__(self, h: Array, x: Array) -> tuple[Array, Array]:
         """Flax-cell convention: ``(carry, x) -> (new_carry, output)`` with output = new carry."""
-        gi = {g: _dot(x, self.wi[g], self.dtype) + self.bi[g] for g in GATES}
+        gi = {g: x @ self.wi[g] + self.bi[g] for g in GATES}  # float32: x holds small state changes
         r = jax.nn.sigmoid(gi["r"] + _dot(h, self.wh["r"], self.dtype))
         z = jax.nn.sigmoid(gi["z"] + _dot(h, self.wh["z"], self.dtype))
         n = jnp.tanh(gi["n"] + r * (_dot(h, self.wh["n"], self.dtype) + self.bh_n))
