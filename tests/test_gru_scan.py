@@ -48,6 +48,17 @@ def test_gru_scan_forward_equals_the_cell_scanned():
     np.testing.assert_allclose(hs, _cell_scan(cell, params, h0, x), atol=1e-6)
 
 
+@pytest.mark.parametrize(
+    "x_shape, h0_shape, needle",
+    [((B, T, N_IN + 1), (B, H), "x must be"), ((B, N_IN), (B, H), "x must be"), ((T, B, N_IN), (B + 1, H), "h0 must be")],
+)
+def test_gru_scan_rejects_bad_shapes_naming_them(x_shape, h0_shape, needle):
+    _, params, _, _, _ = _setup()
+    with pytest.raises(ValueError, match=needle) as err:
+        gru_scan(params, jnp.zeros(h0_shape), jnp.zeros(x_shape))
+    assert str(tuple(x_shape if needle.startswith("x") else h0_shape)) in str(err.value)
+
+
 def test_gru_scan_gradients_equal_autodiff_of_the_cell():
     cell, params, h0, x, target = _setup()
     grad = lambda run: jax.grad(_loss(run, target), argnums=(0, 1, 2))(params, h0, x)  # noqa: E731

@@ -137,4 +137,9 @@ _scan.defvjp(_scan_fwd, _scan_bwd)
 def gru_scan(params: dict, h0: Array, x: Array, dtype=jnp.float32) -> Array:
     """All hidden states ``[T, B, H]`` of a ``FusedGRUCell`` (its ``params``) run from carry
     ``h0 [B, H]`` over inputs ``x [T, B, in]`` (time-major)."""
+    n_in, H = params["input_kernel_r"].shape
+    if x.ndim != 3 or x.shape[-1] != n_in:
+        raise ValueError(f"gru_scan: x must be [T, B, {n_in}] (time-major), got shape {tuple(x.shape)}")
+    if h0.shape != (x.shape[1], H):
+        raise ValueError(f"gru_scan: h0 must be [B, H] = {(x.shape[1], H)}, got shape {tuple(h0.shape)}")
     return _scan(_weights(params), h0, x, jnp.dtype(dtype))
