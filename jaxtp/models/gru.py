@@ -47,22 +47,31 @@ class FusedGRUCell(nn.Module):
 
     def __call__(self, h: Array, x: Array) -> tuple[Array, Array]:
         """Flax-cell convention: ``(carry, x) -> (new_carry, output)`` with output = new carry."""
-        gi = {g: x @ self.wi[g] + self.bi[g] for g in GATES}  # float32: x holds small state changes
-        r = jax.nn.sigmoid(gi["r"] + _dot(h, self.wh["r"], self.dtype))
-        z = jax.nn.sigmoid(gi["z"] + _dot(h, self.wh["z"], self.dtype))
-        n = jnp.tanh(gi["n"] + r * (_dot(h, self.wh["n"], self.dtype) + self.bh_n))
-        h = (1.0 - z) * n + z * h
+        hh = tuple(hidden_dot(h, self.wh[g], self.dtype) for g in GATES)
+        h, _ = gru_gates(h, x, [self.wi[g] for g in GATES], [self.bi[g] for g in GATES], hh, self.bh_n)
         return h, h
 
     def initialize_carry(self, batch_shape: tuple[int, ...] = ()) -> Array:
         return jnp.zeros(batch_shape + (self.features,), jnp.float32)
 
 
-def _dot(x: Array, w: Array, dtype) -> Array:
-    """``x @ w`` with inputs cast to ``dtype`` and float32 accumulation/result."""
+def hidden_dot(x: Array, w: Array, dtype) -> Array:
+    """``x @ w``; with a low-precision ``dtype`` its inputs are cast and it accumulates in float32."""
     if dtype == jnp.float32:
         return x @ w
     return jnp.matmul(x.astype(dtype), w.astype(dtype), preferred_element_type=jnp.float32)
+
+
+def gru_gates(h: Array, x: Array, wi, bi, hh, bh_n: Array):
+    """The GRU equations given the hidden products ``hh = (h Wh_r, h Wh_z, h Wh_n)``; ``wi``,
+    ``bi`` are per-gate (r, z, n) input kernels and biases. Returns ``(h', (r, z, n, hh_n))``
+    with ``hh_n = h Wh_n + bh_n`` (the gates are what a backward pass needs). Input dots stay
+    float32: ``x`` holds states whose per-step changes are below bf16's resolution."""
+    r = jax.nn.sigmoid(x @ wi[0] + bi[0] + hh[0])
+    z = jax.nn.sigmoid(x @ wi[1] + bi[1] + hh[1])
+    hh_n = hh[2] + bh_n
+    n = jnp.tanh(x @ wi[2] + bi[2] + r * hh_n)
+    return (1.0 - z) * n + z * h, (r, z, n, hh_n)
 
 
 def from_flax_gru_params(p: dict) -> dict:

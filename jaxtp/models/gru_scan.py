@@ -33,15 +33,9 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from jaxtp.models.gru import GATES, gru_gates, hidden_dot
+
 Array = jax.Array
-GATES = ("r", "z", "n")
-
-
-def _dot(a: Array, b: Array, dtype) -> Array:
-    """``a @ b``; with a low-precision ``dtype`` its inputs are cast and it accumulates in float32."""
-    if dtype == jnp.float32:
-        return a @ b
-    return jnp.matmul(a.astype(dtype), b.astype(dtype), preferred_element_type=jnp.float32)
 
 
 def _cast(w: Array, dtype) -> Array:
@@ -62,38 +56,32 @@ def _loop_weights(w, dtype):
 
 
 def _step(w, h, x, dtype):
-    """One GRU step on ``_loop_weights`` ``w``, the same arithmetic as ``FusedGRUCell``:
-    ``(h', (r, z, n, hh_n))`` with ``hh_n = h Wh_n + bh_n``. Input dots stay float32 (``x``
-    holds states whose per-step changes are below bf16's resolution)."""
+    """One step of the cell (``gru_gates``) on ``_loop_weights`` ``w``: its three hidden dots
+    are one ``[H, 3H]`` dot, sliced. Returns ``(h', (r, z, n, hh_n))``."""
     wi, bi, wh, bh_n = w
-    hh = _dot(h, wh, dtype)  # [B, 3H]: one dot for the three gates (its backward is ours, not a pad)
+    hh = hidden_dot(h, wh, dtype)  # [B, 3H]: one dot for the three gates (its backward is ours, not a pad)
     H = h.shape[-1]
-    r = jax.nn.sigmoid(x @ wi[0] + bi[0] + hh[..., :H])
-    z = jax.nn.sigmoid(x @ wi[1] + bi[1] + hh[..., H : 2 * H])
-    hh_n = hh[..., 2 * H :] + bh_n
-    n = jnp.tanh(x @ wi[2] + bi[2] + r * hh_n)
-    return (1.0 - z) * n + z * h, (r, z, n, hh_n)
+    return gru_gates(h, x, wi, bi, (hh[..., :H], hh[..., H : 2 * H], hh[..., 2 * H :]), bh_n)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(3,))
-def _scan(w, h0, x, dtype):
-    w = _loop_weights(w, dtype)
+def _forward(w, h0, x, dtype, keep_gates: bool):
+    """The forward scan: ``hs [T, B, H]``, plus every step's gates when ``keep_gates``."""
+    wl = _loop_weights(w, dtype)
 
     def step(h, x_t):
-        h, _ = _step(w, h, x_t, dtype)
-        return h, h
+        h_new, gates = _step(wl, h, x_t, dtype)
+        return h_new, (h_new, gates) if keep_gates else h_new
 
     return jax.lax.scan(step, h0, x)[1]
 
 
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3,))
+def _scan(w, h0, x, dtype):
+    return _forward(w, h0, x, dtype, keep_gates=False)  # no gradient asked: no residuals written
+
+
 def _scan_fwd(w, h0, x, dtype):
-    wc = _loop_weights(w, dtype)
-
-    def step(h, x_t):
-        h_new, gates = _step(wc, h, x_t, dtype)
-        return h_new, (h_new, gates)
-
-    _, (hs, gates) = jax.lax.scan(step, h0, x)
+    hs, gates = _forward(w, h0, x, dtype, keep_gates=True)
     return hs, (w, h0, x, hs, gates)
 
 
@@ -116,7 +104,7 @@ def _scan_bwd(dtype, res, d_hs):
         da_r = da_n * hh_n * r * (1.0 - r)
         da_z = dh * (hp - n) * z * (1.0 - z)
         d_gates = jnp.concatenate([da_r, da_z, d_hh_n], -1)  # [B, 3H]
-        dh_prev = dh * z + _dot(d_gates, wh_t, dtype)
+        dh_prev = dh * z + hidden_dot(d_gates, wh_t, dtype)
         hp_t, x1_tt = hp.T, x1_t.T
         dx = da_r @ wi_t[0] + da_z @ wi_t[1] + da_n @ wi_t[2]
         carry = (dh_prev, d_wi + x1_tt @ d_gates, d_wi_n + x1_tt @ da_n, d_wh + hp_t @ d_gates, d_bh_n + d_hh_n.sum(0))
