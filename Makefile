@@ -9,7 +9,7 @@ OUT ?=
 # separate processes (subprocess tests, resumed runs) compile them once.
 export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.jax_cache
 
-.PHONY: setup test test-fast reproduce bench bench-smoke clean
+.PHONY: setup lint format test test-fast reproduce bench bench-smoke clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,8 +19,18 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-## Everything CI runs, slow learning tests included (about 15 minutes here).
-test: $(STAMP)
+## The linter, the formatter's check and the type checker (configured in pyproject.toml).
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/pyright
+
+## Format the tree (what `ruff format --check` in lint expects).
+format: $(STAMP)
+	$(VENV)/bin/ruff format .
+
+## Everything CI runs: lint, then every test, slow learning tests included (about 15 minutes here).
+test: lint
 	$(PY) -m pytest -q -rs
 
 ## The fast subset for iterating (no learning tests).

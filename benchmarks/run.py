@@ -31,7 +31,7 @@ from jaxtp import memory as mem  # noqa: E402
 from jaxtp import train as tr  # noqa: E402
 from jaxtp.config import preset  # noqa: E402
 from jaxtp.envs import plane  # noqa: E402
-from jaxtp.evaluate import gamma_sweep, sweep_gammas  # noqa: E402
+from jaxtp.evaluate import gamma_sweep, policy_controller, sweep_gammas  # noqa: E402
 from jaxtp.rollout import rollout  # noqa: E402
 
 
@@ -144,7 +144,7 @@ def run(smoke: bool, repeats: int, per_call: int = 3) -> dict:
     st = tr.init_train_state(paper, jax.random.PRNGKey(0))
     res["env_steps_per_s"] = env_throughput(paper, n_envs, RandomController(), (), repeats)["steps_per_s"]
     res["env_steps_per_s_with_policy"] = env_throughput(
-        paper, n_envs, tr.policy_controller(paper, False), st.policy_params, repeats)["steps_per_s"]
+        paper, n_envs, policy_controller(paper, False), st.policy_params, repeats)["steps_per_s"]
     detail = {}
     for dtype, dname in (("float32", ""), ("bfloat16", "_bf16")):
         for wname, base in (("", paper), ("_window50", w50)):
@@ -160,7 +160,7 @@ def run(smoke: bool, repeats: int, per_call: int = 3) -> dict:
         res[f"iteration_s{name}"], detail[f"iteration{name}"] = it["median"], it
         res[f"paper_run_s_extrapolated{name}"] = it["median"] * paper.iterations
     res["compile_s"] = detail["iteration"]["compile_s"]
-    ctrl = tr.policy_controller(paper, True)
+    ctrl = policy_controller(paper, True)
     sweep = jax.jit(lambda p: gamma_sweep(jax.random.PRNGKey(0), ctrl, p, paper.env_params(), sweep_gammas()))
     res["gamma_sweep_s"] = timed(sweep, st.policy_params, repeats=repeats)["median"]
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -2,13 +2,16 @@
 
 Presets: ``paper`` (Table 3 exactly), ``quick`` (a few minutes on 2 CPU cores, still learning to
 near-LQR quality on stationary targets) and ``tiny`` (seconds, for tests). Every field can be
-overridden (``dataclasses.replace`` or ``scripts/train.py --field value``).
+overridden (``dataclasses.replace``, or from text with ``parse_overrides``: ``scripts/train.py
+--field value`` and ``scripts/reproduce.py --override field=value``).
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
+from typing import Any, Callable, Iterable
 
 from jaxtp.envs.plane import EnvParams
 from jaxtp.validation import ConfigError
@@ -176,3 +179,42 @@ def preset(name: str, **overrides) -> TrainConfig:
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     return TrainConfig(**{**PRESETS[name], **overrides})
+
+
+def parse_bool(text: str) -> bool:
+    """``true/false, yes/no, on/off, 1/0`` (any case) for boolean fields."""
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise ConfigError(f"expected true or false, got {text!r}")
+
+
+def field_parsers() -> dict[str, Callable[[str], Any]]:
+    """Per ``TrainConfig`` field, the function that turns its text into a value (``int``,
+    ``float``, ``str`` or ``parse_bool``, by the type of the default); argparse ``type=``s."""
+    kinds: dict[type, Callable[[str], Any]] = {bool: parse_bool, int: int, float: float, str: str}
+    return {f.name: kinds[type(f.default)] for f in dataclasses.fields(TrainConfig)}
+
+
+def parse_overrides(source: Iterable[str] | argparse.Namespace, flag: str = "--override") -> dict[str, Any]:
+    """Config overrides ``{field: value}`` from ``FIELD=VALUE`` texts (``["iterations=3",
+    "policy-lr=1e-3"]``, each typed by its field; ``ConfigError`` naming ``flag`` and the bad
+    item), or from an argparse namespace with one attribute per field, already typed by
+    ``field_parsers`` (None: not given)."""
+    parsers = field_parsers()
+    if isinstance(source, argparse.Namespace):
+        return {name: getattr(source, name) for name in parsers if getattr(source, name, None) is not None}
+    out = {}
+    for item in source:
+        name, sep, value = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in parsers:
+            raise ConfigError(f"{flag} must be FIELD=VALUE with a config field, got {item!r}")
+        parse = parsers[name]
+        try:
+            out[name] = parse(value)
+        except ValueError:
+            kind = "bool" if parse is parse_bool else getattr(parse, "__name__", "value")
+            raise ConfigError(f"{flag} {name} needs a {kind}, got {value!r}") from None
+    return out

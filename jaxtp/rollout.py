@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxtp.controller import Controller
 from jaxtp.envs import plane
 
 
@@ -32,7 +33,7 @@ class Trajectory:
 
 def rollout(
     key: chex.PRNGKey,
-    controller: Any,
+    controller: Controller,
     ctrl_params: Any,
     env_params: plane.EnvParams,
     state: plane.EnvState,
@@ -55,7 +56,10 @@ def rollout(
     keys = jax.random.split(k_steps, env_params.episode_steps)
     init = (obs0, state, controller.init_carry(ctrl_params))
     (obs_T, state_T, _), (obs, target, action, pos, vel, acc, dist) = jax.lax.scan(one_step, init, keys)
-    append = lambda seq, last: jnp.concatenate([seq, last[None]], 0)  # noqa: E731
+
+    def append(seq, last):
+        return jnp.concatenate([seq, last[None]], 0)
+
     return Trajectory(
         obs=append(obs, obs_T),
         target=append(target, plane.target_vector(state_T, env_params)),

@@ -1,17 +1,23 @@
 """Algorithm 1: play, remember, update upsilon (Algorithm 2), update pi (Algorithm 3).
 
 ``train_iteration(cfg, state) -> (state, metrics)`` advances the whole training state by one
-iteration and is jitted once per config (``jit_iteration``). ``make_train(cfg)`` gives
+iteration and is jitted once per config and loss hook (``jit_iteration``). ``make_train(cfg)`` gives
 PureJaxRL's ``train(key) -> (state, metrics [I])`` (a ``lax.scan`` over iterations), so seeds
 vmap: ``jax.vmap(make_train(cfg))(keys)``.
 
 Every random draw of iteration ``i`` comes from ``fold_in(state.key, i)``, so a resumed run
 reproduces an uninterrupted one exactly.
+
+``loss_hook`` (default None) is an explicit, static hook on both models' losses, used by the
+runner for test-only fault injection (``jaxtp.run.faults``): ``loss_hook(model, loss, iteration)
+-> loss`` with ``model`` ``"transition"`` or ``"policy"`` and the traced 1-based iteration in
+progress. It must be hashable: it is part of ``jit_iteration``'s cache key.
 """
 
 from __future__ import annotations
 
 import functools
+from typing import Callable
 
 import chex
 import jax
@@ -20,14 +26,14 @@ import optax
 from flax import struct
 
 from jaxtp import algorithms as alg
-from jaxtp import faults  # test-only fault switch (JAXTP_FAULT); a no-op unless set
 from jaxtp import memory as mem
 from jaxtp.config import TrainConfig
 from jaxtp.envs import plane
-from jaxtp.evaluate import evaluate_both
-from jaxtp.models import PolicyController
+from jaxtp.evaluate import evaluate_both, evaluation_episodes, evaluation_key, policy_controller
 from jaxtp.rollout import rollout
-from jaxtp.sharding import constrain_batch
+from jaxtp.sharding import constrain_batch, place_seeds
+
+LossHook = Callable[[str, jax.Array, jax.Array], jax.Array]  # (model, loss, iteration) -> loss
 
 
 @struct.dataclass
@@ -50,10 +56,6 @@ def optimizer(lr: float, cfg: TrainConfig) -> optax.GradientTransformation:
     return optax.apply_if_finite(tx, max_consecutive_errors=2**30)
 
 
-def policy_controller(cfg: TrainConfig, deterministic: bool) -> PolicyController:
-    return PolicyController(cfg.policy_arch, cfg.policy_hidden, deterministic, cfg.u_max)
-
-
 def init_train_state(cfg: TrainConfig, key: chex.PRNGKey) -> TrainState:
     """Fresh parameters (from ``key``), empty memory, iteration 0."""
     k_t, k_p = jax.random.split(jax.random.fold_in(key, 0x5EED))
@@ -70,6 +72,21 @@ def init_train_state(cfg: TrainConfig, key: chex.PRNGKey) -> TrainState:
         key=key,
         iteration=jnp.zeros((), jnp.int32),
     )
+
+
+def seed_keys(cfg: TrainConfig, n_seeds: int) -> jax.Array:
+    """``[max(n_seeds, 1), 2]`` keys: seed ``i`` of a run is ``cfg.seed + i``, so a multi-seed run
+    equals single-seed runs."""
+    return jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(max(n_seeds, 1))])
+
+
+def initial_state(cfg: TrainConfig, n_seeds: int) -> TrainState:
+    """The state a run starts from: one ``TrainState`` (``n_seeds == 0``) or ``n_seeds`` of them
+    stacked on a leading seed axis (placed on the devices); also the template a saved run is read into."""
+    keys = seed_keys(cfg, n_seeds)
+    if n_seeds:
+        return place_seeds(jax.vmap(lambda k: init_train_state(cfg, k))(keys))
+    return init_train_state(cfg, keys[0])
 
 
 def play_episodes(cfg: TrainConfig, policy_params, key) -> mem.Episodes:
@@ -95,7 +112,12 @@ def _update(loss_fn, params, opt_state, tx, key):
     return optax.apply_updates(params, updates), opt_state, loss, aux, _global_norm(grads)
 
 
-def update_transition(cfg: TrainConfig, state: TrainState, key):
+def _hooked(loss, model: str, loss_hook: LossHook | None, state: TrainState):
+    """``loss`` through ``loss_hook`` in the iteration in progress (``state.iteration + 1``)."""
+    return loss if loss_hook is None else loss_hook(model, loss, state.iteration + 1)
+
+
+def update_transition(cfg: TrainConfig, state: TrainState, key, loss_hook: LossHook | None = None):
     """Algorithm 2: ``n_upsilon`` Adam steps, each on ``N_upsilon`` episodes from memory."""
     tx = optimizer(cfg.transition_lr, cfg)
 
@@ -103,8 +125,11 @@ def update_transition(cfg: TrainConfig, state: TrainState, key):
         params, opt = carry
         k_s, k_l = jax.random.split(k)
         episodes = constrain_batch(mem.sample(k_s, state.memory, cfg.transition_batch_size), cfg.data_parallel)
-        loss_fn = lambda p, kk: alg.transition_loss(p, cfg, episodes, kk)  # noqa: E731
-        loss_fn = faults.wrap_loss("transition", loss_fn, state.iteration)  # test-only fault hook
+
+        def loss_fn(p, kk):
+            loss, mse = alg.transition_loss(p, cfg, episodes, kk)
+            return _hooked(loss, "transition", loss_hook, state), mse
+
         params, opt, loss, mse, gnorm = _update(loss_fn, params, opt, tx, k_l)
         return (params, opt), (loss, mse, gnorm)
 
@@ -117,7 +142,7 @@ def update_transition(cfg: TrainConfig, state: TrainState, key):
     }
 
 
-def update_policy(cfg: TrainConfig, state: TrainState, key):
+def update_policy(cfg: TrainConfig, state: TrainState, key, loss_hook: LossHook | None = None):
     """Algorithm 3: ``n_pi`` Adam steps of pi through imagined rollouts of the fixed upsilon."""
     tx = optimizer(cfg.policy_lr, cfg)
     t_params = state.transition_params
@@ -126,8 +151,10 @@ def update_policy(cfg: TrainConfig, state: TrainState, key):
         params, opt = carry
         k_s, k_l = jax.random.split(k)
         episodes = constrain_batch(mem.sample(k_s, state.memory, cfg.policy_batch_size), cfg.data_parallel)
-        loss_fn = lambda p, kk: (alg.imagined_loss(p, t_params, cfg, episodes, kk), ())  # noqa: E731
-        loss_fn = faults.wrap_loss("policy", loss_fn, state.iteration)  # test-only fault hook
+
+        def loss_fn(p, kk):
+            return _hooked(alg.imagined_loss(p, t_params, cfg, episodes, kk), "policy", loss_hook, state), ()
+
         params, opt, loss, _, gnorm = _update(loss_fn, params, opt, tx, k_l)
         return (params, opt), (loss, gnorm)
 
@@ -139,11 +166,6 @@ def update_policy(cfg: TrainConfig, state: TrainState, key):
     }
 
 
-def evaluation_key(state: TrainState):
-    """The fixed key of the 8-target evaluation (the same noise every iteration, and for the LQR)."""
-    return jax.random.fold_in(state.key, 0xE7A1)
-
-
 def evaluation_metrics(cfg: TrainConfig, state: TrainState) -> dict:
     """J of the deterministic policy on the 8-target task (stationary, moving), and upsilon's
     one-step and auto-regressive prediction MSE on those 16 evaluation episodes."""
@@ -151,8 +173,7 @@ def evaluation_metrics(cfg: TrainConfig, state: TrainState) -> dict:
     ctrl = policy_controller(cfg, deterministic=True)
     res = evaluate_both(evaluation_key(state), ctrl, state.policy_params, env)
     out = {f"J_{mode}": r.J for mode, r in res.items()}
-    trajs = [res["stationary"].traj, res["moving"].traj]
-    episodes = mem.Episodes(*(jnp.concatenate([getattr(t, f) for t in trajs]) for f in ("obs", "target", "action")))
+    episodes = evaluation_episodes(res)
     one, ar, _ = alg.autoregressive_mse(state.transition_params, cfg, episodes, cfg.warmup_steps, cfg.ar_horizon)
     out["pred_mse_1step"], out["pred_mse_ar"] = one, ar
     return out
@@ -163,23 +184,29 @@ def optimizer_health(opt_state) -> dict:
     return {"notfinite_count": opt_state.notfinite_count, "total_notfinite": opt_state.total_notfinite}
 
 
-def train_iteration(cfg: TrainConfig, state: TrainState) -> tuple[TrainState, dict]:
+def train_iteration(
+    cfg: TrainConfig, state: TrainState, loss_hook: LossHook | None = None
+) -> tuple[TrainState, dict]:
     """One iteration of Algorithm 1. Returns the new state and a dict of scalar metrics."""
     k = jax.random.fold_in(state.key, state.iteration)
     k_play, k_trans, k_pol = jax.random.split(k, 3)
     episodes = play_episodes(cfg, state.policy_params, k_play)
     state = state.replace(memory=mem.add(state.memory, episodes))
-    state, m_trans = update_transition(cfg, state, k_trans)
+    state, m_trans = update_transition(cfg, state, k_trans, loss_hook)
     if cfg.policy_delay:  # iterations during which only upsilon learns (0 = the paper)
 
         def skip(st, _):
             return st, {"policy_loss": jnp.float32(jnp.nan), "policy_grad_norm": jnp.float32(0.0)}
 
         state, m_pol = jax.lax.cond(
-            state.iteration >= cfg.policy_delay, functools.partial(update_policy, cfg), skip, state, k_pol
+            state.iteration >= cfg.policy_delay,
+            functools.partial(update_policy, cfg, loss_hook=loss_hook),
+            skip,
+            state,
+            k_pol,
         )
     else:
-        state, m_pol = update_policy(cfg, state, k_pol)
+        state, m_pol = update_policy(cfg, state, k_pol, loss_hook)
     state = state.replace(iteration=state.iteration + 1)
     metrics = {**m_trans, **m_pol, **evaluation_metrics(cfg, state)}
     for name, opt in (("transition", state.transition_opt), ("policy", state.policy_opt)):
@@ -188,15 +215,16 @@ def train_iteration(cfg: TrainConfig, state: TrainState) -> tuple[TrainState, di
     return state, metrics
 
 
-def jit_iteration(cfg: TrainConfig, n_seeds: int = 0):
-    """The jitted iteration for ``cfg`` (compiled once per config); ``n_seeds > 0`` vmaps it over
-    a leading seed axis of the state. The input state is donated."""
-    return _jit_iteration(cfg, int(n_seeds))
+def jit_iteration(cfg: TrainConfig, n_seeds: int = 0, loss_hook: LossHook | None = None):
+    """The jitted iteration for ``cfg`` (compiled once per config, seed count and loss hook: the
+    hook is part of the cache key); ``n_seeds > 0`` vmaps it over a leading seed axis of the
+    state. The input state is donated."""
+    return _jit_iteration(cfg, int(n_seeds), loss_hook)
 
 
 @functools.lru_cache(maxsize=None)
-def _jit_iteration(cfg: TrainConfig, n_seeds: int):
-    fn = functools.partial(train_iteration, cfg)
+def _jit_iteration(cfg: TrainConfig, n_seeds: int, loss_hook: LossHook | None):
+    fn = functools.partial(train_iteration, cfg, loss_hook=loss_hook)
     if n_seeds:
         fn = jax.vmap(fn)
     return jax.jit(fn, donate_argnums=0)

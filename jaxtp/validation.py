@@ -1,11 +1,13 @@
-"""Early, readable checks of user input, run before any JAX tracing where the values are concrete."""
+"""Early, readable checks of user input, run before any JAX tracing where the values are concrete.
+
+No JAX import at module level: the scripts check their input before paying for it.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 
-import jax
 import numpy as np
 
 
@@ -15,7 +17,9 @@ class ConfigError(ValueError):
 
 def _concrete(value):
     """``value`` as a numpy array, or None when it is a tracer (checked at run time instead)."""
-    if isinstance(value, jax.core.Tracer):
+    from jax.core import Tracer
+
+    if isinstance(value, Tracer):
         return None
     try:
         return np.asarray(value, dtype=np.float64)

@@ -30,8 +30,8 @@ from typing import Sequence
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp import eval_cli, report_io  # noqa: E402
-from jaxtp.cli import ArgumentParser, run_main  # noqa: E402
+from jaxtp.cli import eval as eval_cli  # noqa: E402
+from jaxtp.cli.common import ArgumentParser, run_main  # noqa: E402
 from jaxtp.validation import ConfigError  # noqa: E402
 
 
@@ -73,8 +73,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import jax
 
     from jaxtp.baselines.lqr import LQRController, lqr_gain
-    from jaxtp.runs import load_run
-    from jaxtp.train import evaluation_key, policy_controller
+    from jaxtp.evaluate import evaluation_key, policy_controller
+    from jaxtp.run.reader import load_run
 
     run = load_run(run_dir)
     if args.seed_index >= run.seeds:
@@ -112,7 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "noise": opts.noise,
             "seed": opts.seed,
             **policy.to_json(),
-            "lqr": {"K": report_io.to_floats(K64), **lqr.to_json()},
+            "lqr": {"K": eval_cli.to_floats(K64), **lqr.to_json()},
         }
         sys.stdout.write(json.dumps(payload) + "\n")
     else:

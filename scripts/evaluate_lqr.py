@@ -23,11 +23,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp import eval_cli, report_io  # noqa: E402
-from jaxtp.cli import ArgumentParser, run_main  # noqa: E402
-
-_VALUE_FLAGS = eval_cli.VALUE_FLAGS
-_join_negative_values = eval_cli.join_negative_values
+from jaxtp.cli import eval as eval_cli  # noqa: E402
+from jaxtp.cli.common import ArgumentParser, run_main  # noqa: E402
 
 
 def build_parser() -> ArgumentParser:
@@ -46,7 +43,7 @@ def _table(K, gamma, noise, seed, evaluation: eval_cli.Evaluation, angles) -> st
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
+    args = build_parser().parse_args(eval_cli.join_negative_values(sys.argv[1:] if argv is None else argv))
     opts = eval_cli.eval_options(args)  # everything validated before any JAX work
 
     import jax
@@ -73,7 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if opts.json:
         payload = {
-            "K": report_io.to_floats(K64),
+            "K": eval_cli.to_floats(K64),
             "gamma": opts.gamma,
             "noise": opts.noise,
             "seed": opts.seed,

@@ -13,7 +13,6 @@ the report is OUT/report.md with OUT/results.json, OUT/figures/ and OUT/data/ (C
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import shutil
 import sys
@@ -23,8 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli import ArgumentParser, add_debug_flag, parse_bool, run_main  # noqa: E402
-from jaxtp.config import PRESETS, TrainConfig, preset  # noqa: E402
+from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main  # noqa: E402
+from jaxtp.config import PRESETS, TrainConfig, parse_overrides, preset  # noqa: E402
 from jaxtp.validation import ConfigError  # noqa: E402
 
 # Cheaper report settings for the test preset (the open-loop lower bound is the costly part).
@@ -46,25 +45,8 @@ def build_parser() -> ArgumentParser:
     return p
 
 
-def parse_overrides(items: list[str]) -> dict:
-    """``["iterations=3", ...]`` -> ``{"iterations": 3}`` typed by ``TrainConfig``'s fields."""
-    fields = {f.name: type(f.default) for f in dataclasses.fields(TrainConfig)}
-    out = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        name = name.strip().replace("-", "_")
-        if not sep or name not in fields:
-            raise ConfigError(f"--override must be FIELD=VALUE with a config field, got {item!r}")
-        kind = fields[name]
-        try:
-            out[name] = parse_bool(value) if kind is bool else kind(value)
-        except ValueError:
-            raise ConfigError(f"--override {name} needs a {kind.__name__}, got {value!r}") from None
-    return out
-
-
 def _iterations_done(run_dir: Path) -> int:
-    from jaxtp import checkpoint as ckpt
+    from jaxtp.run import checkpoint as ckpt
 
     for path in reversed(ckpt.list_checkpoints(run_dir / "checkpoints")):
         try:
@@ -76,7 +58,7 @@ def _iterations_done(run_dir: Path) -> int:
 
 def _snapshot(run_dir: Path, iteration: int) -> Path:
     """Copy the checkpoint of ``iteration`` into ``<run>/snapshots/`` (atomically, by rename)."""
-    from jaxtp import checkpoint as ckpt
+    from jaxtp.run import checkpoint as ckpt
 
     src = run_dir / "checkpoints" / f"{ckpt.PREFIX}{iteration:06d}"
     ckpt.verify(src)
@@ -91,10 +73,18 @@ def _snapshot(run_dir: Path, iteration: int) -> Path:
 
 
 def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
-    """Train (or resume) one run, keeping a snapshot of the early iteration on the way."""
-    from jaxtp import checkpoint as ckpt
+    """Train (or resume) one run, keeping a snapshot of the early iteration on the way;
+    ``progress``: a progress line on stderr."""
     from jaxtp.report.runs_view import early_iteration
-    from jaxtp.runner import run_training
+    from jaxtp.run import checkpoint as ckpt
+    from jaxtp.run.progress import Progress
+    from jaxtp.run.runner import run_training
+
+    def train(resume: bool, stop_after: int | None = None) -> None:
+        bar = Progress(cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)) if progress else None
+        run_training(cfg, run_dir, resume=resume, stop_after=stop_after, progress_fn=bar)
+        if bar is not None:
+            bar.close()
 
     early = early_iteration(cfg.iterations)
     exists = (run_dir / "config.json").is_file()
@@ -102,7 +92,7 @@ def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
         done = _iterations_done(run_dir) if exists else 0
         if done < early:
             print(f"training {run_dir} to the early iteration {early}", file=sys.stderr)
-            run_training(cfg, run_dir, resume=exists, stop_after=early, progress=progress)
+            train(exists, stop_after=early)
             exists, done = True, early
         if done == early:
             _snapshot(run_dir, early)
@@ -110,7 +100,7 @@ def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
             print(f"warning: {run_dir} is past iteration {early} without a snapshot; the report uses its "
                   "earliest kept checkpoint as 'early'", file=sys.stderr)
     print(f"training {run_dir} to iteration {cfg.iterations}", file=sys.stderr)
-    run_training(cfg, run_dir, resume=exists, progress=progress)
+    train(exists)
 
 
 def main(argv=None) -> int:
@@ -124,7 +114,8 @@ def main(argv=None) -> int:
     if args.gamma_step is not None:
         settings_kw["gamma_step"] = args.gamma_step
 
-    from jaxtp.report import Settings, build_report
+    from jaxtp.report.build import build_report
+    from jaxtp.report.data import Settings
     from jaxtp.report.runs_view import REGIMES, load_views, run_dirs
 
     settings = Settings(**settings_kw).validate()
@@ -139,7 +130,7 @@ def main(argv=None) -> int:
         cfgs = {r: preset(name, **{**overrides, "targets": r}) for r in REGIMES}
         out = args.out or Path("results") / name
         dirs = {r: out / "runs" / r for r in REGIMES}
-        from jaxtp.runner import TrainingStopped
+        from jaxtp.run.runner import TrainingStopped
 
         for r in REGIMES:
             t = time.time()

@@ -23,8 +23,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli import ArgumentParser, add_debug_flag, parse_bool, run_main  # noqa: E402
-from jaxtp.config import PRESETS, TARGET_MODES, TrainConfig, preset  # noqa: E402
+from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main  # noqa: E402
+from jaxtp.config import PRESETS, TARGET_MODES, TrainConfig, field_parsers, parse_overrides, preset  # noqa: E402
 
 
 def build_parser() -> ArgumentParser:
@@ -36,19 +36,21 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--window50", action="store_true", help="50-step windows: transition_window=50, policy_rollouts=1")
     p.add_argument("--keep", type=int, default=3, help="checkpoints to keep")
     p.add_argument("--checkpoint-every", type=int, default=1, help="iterations between checkpoints")
-    p.add_argument("--no-progress", action="store_true", help="no progress line")
+    progress = p.add_mutually_exclusive_group()
+    progress.add_argument("--no-progress", action="store_true", help="no progress line")
+    progress.add_argument("--json-progress", action="store_true",
+                          help="each iteration's metrics as one JSON object per line on stderr, not the progress line")
     p.add_argument("--json", action="store_true", help="print final.json on stdout")
     add_debug_flag(p)
     fields = p.add_argument_group("config fields (default: the preset's value)")
-    for f in dataclasses.fields(TrainConfig):
-        kind = {bool: parse_bool, int: int, float: float, str: str}[type(f.default)]
-        extra = {"choices": TARGET_MODES} if f.name == "targets" else {}
-        fields.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=kind, default=None, **extra)
+    for name, parse in field_parsers().items():
+        extra = {"choices": TARGET_MODES} if name == "targets" else {}
+        fields.add_argument("--" + name.replace("_", "-"), dest=name, type=parse, default=None, **extra)
     return p
 
 
 def config_from_args(args) -> TrainConfig:
-    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    overrides = parse_overrides(args)
     if args.window50:
         overrides.setdefault("transition_window", 50)
         overrides.setdefault("policy_rollouts", 1)
@@ -57,24 +59,26 @@ def config_from_args(args) -> TrainConfig:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from jaxtp.runner import TrainingStopped, load_config, run_training
+    from jaxtp.run.files import load_config
+    from jaxtp.run.progress import JsonLines, Progress
+    from jaxtp.run.runner import TrainingStopped, run_training
 
-    if args.seeds < 1:
-        raise ValueError(f"--seeds must be at least 1, got {args.seeds}")
     out = args.out or Path("runs") / args.preset
     if args.resume:
         saved, seeds = load_config(out)
-        explicit = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
-        cfg = dataclasses.replace(saved, **explicit)
+        cfg = dataclasses.replace(saved, **parse_overrides(args))
         n_seeds = seeds if args.seeds == 1 else args.seeds
     else:
         cfg, n_seeds = config_from_args(args), args.seeds
+    progress = None if args.no_progress else JsonLines() if args.json_progress else Progress(cfg.iterations)
     try:
         final = run_training(cfg, out, n_seeds=n_seeds, resume=args.resume, keep=args.keep,
-                             checkpoint_every=args.checkpoint_every, progress=not args.no_progress)
+                             checkpoint_every=args.checkpoint_every, progress_fn=progress)
     except TrainingStopped as exc:
         print(f"stopped: {exc}", file=sys.stderr)
         return exc.exit_code
+    if progress is not None:
+        progress.close()
     if args.json:
         print(json.dumps(final))
     else:

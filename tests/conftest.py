@@ -102,7 +102,7 @@ def load_script(path):
 def assert_exits_2_with_one_line(main, argv, capsys, shown: str = "") -> str:
     """``run_main(main, argv)`` exits 2, prints nothing on stdout and one line on stderr that
     contains ``shown`` and no traceback; returns that line."""
-    from jaxtp.cli import run_main
+    from jaxtp.cli.common import run_main
 
     with pytest.raises(SystemExit) as exc:
         run_main(main, argv)

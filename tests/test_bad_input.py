@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from conftest import assert_exits_2_with_one_line, load_script
 
-from jaxtp import checkpoint as ckpt
-from jaxtp import run_files, runner
-from jaxtp.cli import run_main
+from jaxtp.cli.common import run_main
 from jaxtp.config import preset
-from jaxtp.runner import save_config
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run import files as run_files
+from jaxtp.run import runner
+from jaxtp.run.files import save_config
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = preset("tiny")
@@ -53,7 +54,7 @@ CASES = {
     "bad choice": (["--targets", "sideways"], "argument --targets: invalid choice"),
     "not a number": (["--iterations", "ten"], "argument --iterations: invalid int value"),
     "unknown flag": (["--no-such-flag"], "unrecognized arguments: --no-such-flag"),
-    "zero seeds": (["--seeds", "0"], "--seeds must be at least 1"),
+    "zero seeds": (["--seeds", "0"], "--seeds must be an integer of at least 1, got 0"),
     "zero keep": (["--keep", "0"], "--keep must be an integer of at least 1, got 0"),
     "zero checkpoint interval": (["--checkpoint-every", "0"], "--checkpoint-every must be an integer of at least"),
 }
@@ -162,19 +163,17 @@ def test_script_status_and_single_line_in_a_subprocess(tmp_path):
 
 @pytest.mark.slow
 def test_full_disk_during_a_checkpoint_stops_cleanly(train_main, capsys, tmp_path, monkeypatch):
-    """The second checkpoint hits ENOSPC: status 2, one line, the first checkpoint intact, and
-    the run resumes from it once there is room again."""
+    """The second checkpoint hits ENOSPC (injected through the runner's ``before_publish`` hook):
+    status 2, one error line after the fault warning, the first checkpoint intact, and the run
+    resumes from it once there is room again."""
     run = tmp_path / "r"
-    real_write = ckpt._write_file
-
-    def write(path, data):
-        if path.parent.name.startswith(".tmp-ckpt_000002"):
-            raise OSError(errno.ENOSPC, "No space left on device")
-        real_write(path, data)
-
-    monkeypatch.setattr(ckpt, "_write_file", write)
+    monkeypatch.setenv("JAXTP_FAULT", "enospc_checkpoint:2")
     argv = ["--preset", "tiny", "--iterations", str(E2E_CFG.iterations), "--out", str(run), "--no-progress"]
-    line = fails(train_main, capsys, argv)
+    with pytest.raises(SystemExit) as exc:
+        run_main(train_main, argv)
+    assert exc.value.code == 2
+    warning, line = capsys.readouterr().err.strip().splitlines()
+    assert warning == "warning: JAXTP_FAULT=enospc_checkpoint:2 injects test faults"
     assert line.startswith("error: cannot write the checkpoint of iteration 2 in")
     assert "No space left on device" in line and f"resume with: python scripts/train.py --out {run} --resume" in line
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["ckpt_000001"]
@@ -183,7 +182,7 @@ def test_full_disk_during_a_checkpoint_stops_cleanly(train_main, capsys, tmp_pat
         assert [r["iteration"] for r in csv.DictReader(f)] == ["1"]
     assert not (run / ".lock").exists()
 
-    monkeypatch.setattr(ckpt, "_write_file", real_write)
+    monkeypatch.delenv("JAXTP_FAULT")
     with pytest.raises(SystemExit) as exc:
         run_main(train_main, ["--out", str(run), "--resume", "--no-progress"])
     assert exc.value.code == 0

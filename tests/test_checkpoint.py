@@ -7,15 +7,16 @@ from __future__ import annotations
 import csv
 import errno
 import json
+import logging
 import warnings
 
 import jax
 import numpy as np
 import pytest
 
-from jaxtp import checkpoint as ckpt
 from jaxtp.config import preset
-from jaxtp.runner import run_training
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run.runner import run_training
 
 
 def tiny_state(i: int, hidden: int = 3) -> dict:
@@ -108,7 +109,7 @@ def test_every_checkpoint_damaged_is_an_error(tmp_path):
         ckpt.restore_latest(tmp_path / "nothing", tiny_state(0))
 
 
-@pytest.mark.parametrize("fail_on", ["state", "manifest", "rename"])
+@pytest.mark.parametrize("fail_on", ["state", "manifest", "before_publish", "rename"])
 def test_failed_write_leaves_older_checkpoints_intact(tmp_path, monkeypatch, fail_on):
     save_series(tmp_path, 2)
     real_write, real_rename = ckpt._write_file, ckpt.os.rename
@@ -124,10 +125,15 @@ def test_failed_write_leaves_older_checkpoints_intact(tmp_path, monkeypatch, fai
             raise OSError(errno.EROFS, "Read-only file system")
         real_rename(src, dst)
 
+    def before_publish(iteration):  # the runner's fault hook: the files are written, not yet renamed
+        assert iteration == 3 and any(p.name.startswith(".tmp-ckpt_000003") for p in tmp_path.iterdir())
+        if fail_on == "before_publish":
+            raise OSError(errno.ENOSPC, "No space left on device")
+
     monkeypatch.setattr(ckpt, "_write_file", write)
     monkeypatch.setattr(ckpt.os, "rename", rename)
     with pytest.raises(OSError):
-        ckpt.save(tmp_path, 3, tiny_state(3), rows_upto(3), keep=1)
+        ckpt.save(tmp_path, 3, tiny_state(3), rows_upto(3), keep=1, before_publish=before_publish)
     monkeypatch.undo()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt_000001", "ckpt_000002"]  # no scraps, none rotated
     with warnings.catch_warnings():
@@ -191,9 +197,9 @@ def _csv_rows(path):
 
 
 @pytest.mark.slow
-def test_resume_after_damaged_newest_checkpoint(tmp_path, capsys):
+def test_resume_after_damaged_newest_checkpoint(tmp_path, caplog):
     run = tmp_path / "run"
-    first = run_training(E2E_CFG, run, progress=False)
+    first = run_training(E2E_CFG, run)
     full_rows = _csv_rows(run / "metrics.csv")
     assert [r["iteration"] for r in full_rows] == ["1", "2", "3"]
     final_sha = ckpt.verify(run / "checkpoints" / "ckpt_000003")["sha256"]
@@ -201,15 +207,16 @@ def test_resume_after_damaged_newest_checkpoint(tmp_path, capsys):
     assert manifest["info"]["config"] == E2E_CFG.to_dict() and manifest["info"]["seeds"] == 1
 
     _flip_state_bit(run / "checkpoints" / "ckpt_000003")
-    capsys.readouterr()
-    run_training(E2E_CFG, run, resume=True, progress=False, stop_after=2)  # restore only, train nothing
-    err = capsys.readouterr().err
-    assert "warning: checkpoint" in err and "ckpt_000003 is damaged" in err
-    assert "resuming from" in err and "ckpt_000002 (iteration 2)" in err
+    with caplog.at_level(logging.INFO, logger="jaxtp"):
+        run_training(E2E_CFG, run, resume=True, stop_after=2)  # restore only, train nothing
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any(m.startswith("checkpoint") and "ckpt_000003 is damaged" in m for m in warned), warned
+    said = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
+    assert any(m.startswith("resuming from") and "ckpt_000002 (iteration 2)" in m for m in said), said
     assert _csv_rows(run / "metrics.csv") == full_rows[:2]  # rows beyond the checkpoint dropped
     assert (run / "checkpoints" / ".damaged-ckpt_000003").is_dir()
 
-    again = run_training(E2E_CFG, run, resume=True, progress=False)
+    again = run_training(E2E_CFG, run, resume=True)
     assert _csv_rows(run / "metrics.csv") == full_rows
     assert ckpt.verify(run / "checkpoints" / "ckpt_000003")["sha256"] == final_sha
     assert {k: v for k, v in again.items() if k != "wall_s"} == {k: v for k, v in first.items() if k != "wall_s"}

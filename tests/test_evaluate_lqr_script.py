@@ -1,4 +1,4 @@
-"""scripts/evaluate_lqr.py and its library pieces in jaxtp.report_io.
+"""scripts/evaluate_lqr.py and its library pieces in jaxtp.cli.eval and jaxtp.report.
 
 Most script checks call ``main`` in-process (fast, shares compiled programs); a handful run the
 real script with the venv's python to check exit codes, stdout and stderr end to end."""
@@ -16,9 +16,10 @@ import pytest
 from conftest import assert_exits_2_with_one_line, load_script
 from PIL import Image
 
-from jaxtp import report_io
 from jaxtp.baselines.lqr import PAPER_K
-from jaxtp.cli import run_main
+from jaxtp.cli import eval as eval_cli
+from jaxtp.cli.common import run_main
+from jaxtp.report import gamma_plot, tables, trajectories
 from jaxtp.validation import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,49 +48,49 @@ def _assert_png(path, min_size=(200, 200)):
 
 
 # ------------------------------------------------------------------------------------------
-# report_io
+# jaxtp.cli.eval and jaxtp.report
 
 
 def test_parse_gamma_and_gammas():
-    assert report_io.parse_gamma(" -90.5 ") == -90.5
-    np.testing.assert_array_equal(report_io.parse_gammas("-90, 0,45.5"), np.float32([-90, 0, 45.5]))
-    assert report_io.parse_gammas("15").dtype == np.float32
+    assert eval_cli.parse_gamma(" -90.5 ") == -90.5
+    np.testing.assert_array_equal(eval_cli.parse_gammas("-90, 0,45.5"), np.float32([-90, 0, 45.5]))
+    assert eval_cli.parse_gammas("15").dtype == np.float32
     for bad in ("nan", "inf", "-inf", "abc", "", "1e400"):
         with pytest.raises(ConfigError, match="gamma"):
-            report_io.parse_gamma(bad)
+            eval_cli.parse_gamma(bad)
     for bad, shown in (("1,abc", "abc"), ("0,nan", "nan"), ("1,,2", "1,,2"), ("", "''"), ("0,inf", "inf")):
         with pytest.raises(ConfigError, match=shown):
-            report_io.parse_gammas(bad)
+            eval_cli.parse_gammas(bad)
 
 
 def test_write_csv_round_trip_and_row_length_check(tmp_path):
-    path = report_io.write_csv(tmp_path / "a.csv", ["x", "y"], [[1, np.float32(0.5)], ["s", np.asarray(2.25)]])
+    path = tables.write_csv(tmp_path / "a.csv", ["x", "y"], [[1, np.float32(0.5)], ["s", np.asarray(2.25)]])
     assert _read_csv(path) == [["x", "y"], ["1", "0.5"], ["s", "2.25"]]
     with pytest.raises(ValueError, match="row 0"):
-        report_io.write_csv(tmp_path / "b.csv", ["x", "y"], [[1, 2, 3]])
+        tables.write_csv(tmp_path / "b.csv", ["x", "y"], [[1, 2, 3]])
 
 
 def test_ensure_out_dir(tmp_path):
-    nested = report_io.ensure_out_dir(tmp_path / "a" / "b")
+    nested = tables.ensure_out_dir(tmp_path / "a" / "b")
     assert nested.is_dir()
-    assert report_io.ensure_out_dir(nested) == nested  # existing folder is fine
+    assert tables.ensure_out_dir(nested) == nested  # existing folder is fine
     f = tmp_path / "file.txt"
     f.write_text("x")
     with pytest.raises(ConfigError, match="file.txt"):
-        report_io.ensure_out_dir(f)
+        tables.ensure_out_dir(f)
     with pytest.raises(ConfigError, match="file.txt"):
-        report_io.ensure_out_dir(f / "sub")
+        tables.ensure_out_dir(f / "sub")
 
 
 def test_eval_result_and_sweep_to_json(lqr_eval_nf, lqr_sweep_nf):
-    d = report_io.eval_result_to_json(lqr_eval_nf["moving"])
+    d = eval_cli.eval_result_to_json(lqr_eval_nf["moving"])
     assert set(d) == {"J", "J_per_target"}
     assert isinstance(d["J"], float) and len(d["J_per_target"]) == 8
     assert all(isinstance(v, float) for v in d["J_per_target"])
     np.testing.assert_allclose(d["J_per_target"], lqr_eval_nf["moving"].J_per_target)
     json.dumps(d)  # serialisable
     gammas, sweep = lqr_sweep_nf
-    rows = report_io.sweep_to_json(gammas, sweep)
+    rows = eval_cli.sweep_to_json(gammas, sweep)
     assert [r["gamma"] for r in rows] == [-90.0, -60.0, 0.0, 60.0, 90.0]
     np.testing.assert_allclose([r["stationary"] for r in rows], np.mean(sweep["stationary"], 1), rtol=1e-6)
     np.testing.assert_allclose([r["moving"] for r in rows], np.mean(sweep["moving"], 1), rtol=1e-6)
@@ -97,19 +98,20 @@ def test_eval_result_and_sweep_to_json(lqr_eval_nf, lqr_sweep_nf):
 
 def test_csv_writers_and_plots(tmp_path, lqr_eval_nf, lqr_sweep_nf):
     gammas, sweep = lqr_sweep_nf
-    rows = _read_csv(report_io.write_sweep_csv(tmp_path / "sweep.csv", gammas, sweep))
+    rows = _read_csv(gamma_plot.write_sweep_csv(tmp_path / "sweep.csv", gammas, sweep))
     assert rows[0] == ["gamma_deg", "J_stationary", "J_moving"]
     assert len(rows) == 1 + len(gammas)
     np.testing.assert_allclose([float(r[1]) for r in rows[1:]], np.mean(sweep["stationary"], 1), rtol=1e-6)
-    rows = _read_csv(report_io.write_eval_csv(tmp_path / "eval.csv", lqr_eval_nf))
+    rows = _read_csv(tables.write_eval_csv(tmp_path / "eval.csv", lqr_eval_nf))
     assert rows[0] == ["condition", "target", "angle_deg", "J"]
     assert len(rows) == 17 and {r[0] for r in rows[1:]} == {"stationary", "moving"}
     assert [float(r[2]) for r in rows[1:9]] == [45.0 * i for i in range(8)]
 
-    stat, mov = report_io.sweep_means(sweep)
-    curves = {"LQR": (stat, mov), "other": (stat * 2, mov * 2)}
-    _assert_png(report_io.plot_gamma_sweep(tmp_path / "sweep.png", gammas, curves))
-    _assert_png(report_io.plot_trajectories(tmp_path / "traj.png", lqr_eval_nf, title="t"))
+    mean = gamma_plot.sweep_mean(sweep)
+    np.testing.assert_allclose(mean["moving"], np.mean(np.asarray(sweep["moving"], np.float64), 1), rtol=1e-12)
+    curves = {"LQR": sweep, "other": {c: np.asarray(v) * 2 for c, v in sweep.items()}}
+    _assert_png(gamma_plot.plot_gamma_sweep(tmp_path / "sweep.png", gammas, curves))
+    _assert_png(trajectories.plot_trajectories(tmp_path / "traj.png", lqr_eval_nf, title="t"))
 
 
 # ------------------------------------------------------------------------------------------
@@ -190,13 +192,6 @@ def test_script_out_path_that_is_a_file_exits_2(script, capsys, tmp_path):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "taken" in err[0]
-
-
-def test_join_negative_values(script):
-    assert script._join_negative_values(["--gammas", "-90,0", "--gamma", "-5", "--json"]) == [
-        "--gammas=-90,0", "--gamma=-5", "--json"
-    ]
-    assert script._join_negative_values(["--gamma", "--json"]) == ["--gamma", "--json"]
 
 
 # ------------------------------------------------------------------------------------------

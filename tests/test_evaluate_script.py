@@ -1,5 +1,5 @@
 """scripts/evaluate.py: a saved run's policy on the 8-target task beside the LQR, and the
-shared pieces in jaxtp.eval_cli. Mostly in-process (``main``); one subprocess checks the exit
+shared pieces in jaxtp.cli.eval. Mostly in-process (``main``); one subprocess checks the exit
 status end to end."""
 
 from __future__ import annotations
@@ -16,13 +16,14 @@ import numpy as np
 import pytest
 from conftest import assert_exits_2_with_one_line, load_script
 
-from jaxtp import checkpoint as ckpt
-from jaxtp import eval_cli
 from jaxtp.baselines.lqr import PAPER_K
-from jaxtp.cli import run_main
+from jaxtp.cli import eval as eval_cli
+from jaxtp.cli.common import run_main
 from jaxtp.config import preset
-from jaxtp.runner import run_training, save_config
-from jaxtp.runs import load_run
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run.files import save_config
+from jaxtp.run.reader import load_run
+from jaxtp.run.runner import run_training
 from jaxtp.train import init_train_state
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,7 +50,7 @@ def lqr_script():
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     run = tmp_path_factory.mktemp("tiny_run")
-    run_training(E2E_CFG, run, progress=False)
+    run_training(E2E_CFG, run)
     return run
 
 
@@ -235,13 +236,14 @@ def test_subprocess_missing_run_dir_exit_2_without_traceback(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------
-# jaxtp.eval_cli
+# jaxtp.cli.eval
 
 
 def test_join_negative_values():
     assert eval_cli.join_negative_values(["--gammas", "-90,0", "--gamma", "-5", "--run", "-x"]) == [
         "--gammas=-90,0", "--gamma=-5", "--run", "-x"
     ]
+    assert eval_cli.join_negative_values(["--gamma", "--json"]) == ["--gamma", "--json"]
 
 
 def test_sweep_gammas_match_the_library():

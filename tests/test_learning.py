@@ -20,10 +20,10 @@ from jaxtp import algorithms as alg
 from jaxtp import memory as mem
 from jaxtp.config import preset
 from jaxtp.envs import plane
-from jaxtp.evaluate import evaluate
+from jaxtp.evaluate import evaluate, evaluation_key
 from jaxtp.rollout import rollout
-from jaxtp.runner import run_training
-from jaxtp.train import evaluation_key, init_train_state, make_train, play_episodes, update_transition
+from jaxtp.run.runner import run_training
+from jaxtp.train import init_train_state, make_train, play_episodes, update_transition
 
 # The smallest, fastest change to the `tiny` preset found to learn (its own values do not: after
 # its 6 iterations the policy drives into a wall, J ~ 5.3 against 2.8 for doing nothing).
@@ -152,7 +152,7 @@ def test_tiny_budget_policy_beats_doing_nothing():
 @pytest.mark.slow
 def test_quick_preset_within_20_percent_of_lqr_on_stationary_targets(tmp_path):
     cfg = preset("quick", targets="stationary")
-    final = run_training(cfg, tmp_path / "quick", progress=False)
+    final = run_training(cfg, tmp_path / "quick")
     assert final == json.loads((tmp_path / "quick" / "final.json").read_text())
     ratio = final["J_stationary"] / final["lqr_J_stationary"]
     print(f"quick: J_stationary {final['J_stationary']:.4f}, LQR {final['lqr_J_stationary']:.4f}, ratio {ratio:.3f}; "

@@ -12,14 +12,15 @@ from pathlib import Path
 import pytest
 from conftest import assert_exits_2_with_one_line, load_script
 
-from jaxtp.run_lock import LOCK_FILE
-from jaxtp.runner import RunLock, run_training, save_config
 from jaxtp.config import preset
+from jaxtp.run.files import save_config
+from jaxtp.run.lock import LOCK_FILE, RunLock
+from jaxtp.run.runner import run_training
 from jaxtp.validation import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 HOLDER = (
-    "import sys, time; from jaxtp.run_lock import RunLock\n"
+    "import sys, time; from jaxtp.run.lock import RunLock\n"
     "with RunLock(sys.argv[1]):\n"
     "    print('locked', flush=True); time.sleep(120)\n"
 )
@@ -62,7 +63,7 @@ def test_live_writer_in_another_process_refuses(holder):
             pass
     # run_training refuses before it builds or compiles anything
     with pytest.raises(ConfigError, match=f"in use by process {proc.pid}"):
-        run_training(preset("tiny"), run, progress=False)
+        run_training(preset("tiny"), run)
     assert not (run / "config.json").exists()
 
 

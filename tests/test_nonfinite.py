@@ -5,6 +5,7 @@ naming the model, the iteration and the last finite loss, the checkpoints stayin
 from __future__ import annotations
 
 import csv
+import errno
 import math
 import os
 import subprocess
@@ -16,14 +17,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxtp import checkpoint as ckpt
-from jaxtp import faults
 from jaxtp.config import preset
-from jaxtp.runner import bad_update_message, initial_state
-from jaxtp.train import optimizer
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run import faults
+from jaxtp.run.runner import bad_update_message
+from jaxtp.train import init_train_state, initial_state, jit_iteration, optimizer
 from jaxtp.validation import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
+E2E_CFG = preset("tiny", iterations=3)  # the runner tests' config: the clean iteration compiles once per session
 
 
 # --- the fault switch ---------------------------------------------------------------------
@@ -43,26 +45,55 @@ def test_fault_spec_parsing():
             faults.parse(bad)
 
 
-def _quadratic(params, key):
-    return jnp.sum(params["w"] ** 2), ()
+def _hooked_quadratic(hook, model):
+    """``params, iteration -> hook(model, sum(w ** 2), iteration)``."""
+    return lambda params, iteration: hook(model, jnp.sum(params["w"] ** 2), iteration)
 
 
 @pytest.mark.parametrize("kind", ["grad", "loss"])
-def test_wrap_loss_injects_nan_only_in_its_iterations(monkeypatch, kind):
-    monkeypatch.setenv(faults.ENV, f"nan_transition_{kind}:3")
-    wrapped = faults.wrap_loss("transition", _quadratic, jnp.int32(2))  # iteration 3 in progress
-    (loss, _), grads = jax.value_and_grad(wrapped, has_aux=True)({"w": jnp.ones(3)}, None)
+def test_loss_hook_injects_nan_only_in_its_iterations(kind):
+    hook = faults.loss_hook(faults.parse(f"nan_transition_{kind}:3"))
+    w = {"w": jnp.ones(3)}
+    loss, grads = jax.value_and_grad(_hooked_quadratic(hook, "transition"))(w, jnp.int32(3))
     assert math.isfinite(loss) == (kind == "grad")
     assert not np.isfinite(np.asarray(grads["w"])).any()
-    clean = faults.wrap_loss("transition", _quadratic, jnp.int32(3))  # iteration 4: untouched
-    (loss, _), grads = jax.value_and_grad(clean, has_aux=True)({"w": jnp.ones(3)}, None)
-    assert float(loss) == 3.0 and np.array_equal(np.asarray(grads["w"]), np.full(3, 2.0))
-    assert faults.wrap_loss("policy", _quadratic, jnp.int32(2)) is _quadratic  # other model: no hook
+    for model, iteration in (("transition", 4), ("policy", 3)):  # another iteration, another model: untouched
+        loss, grads = jax.value_and_grad(_hooked_quadratic(hook, model))(w, jnp.int32(iteration))
+        assert float(loss) == 3.0 and np.array_equal(np.asarray(grads["w"]), np.full(3, 2.0))
 
 
-def test_no_fault_leaves_the_loss_function_alone(monkeypatch):
-    monkeypatch.delenv(faults.ENV, raising=False)
-    assert faults.wrap_loss("transition", _quadratic, 0) is _quadratic
+def test_hooks_exist_only_for_their_faults():
+    assert faults.loss_hook(()) is None and faults.before_publish(()) is None
+    assert faults.loss_hook(faults.parse("kill_in_checkpoint:1,enospc_checkpoint:2")) is None
+    assert faults.before_publish(faults.parse("nan_policy_loss:1+")) is None
+    # equal fault sets give equal (hashable) hooks: one compiled iteration for both
+    a, b = (faults.loss_hook(faults.parse("nan_policy_loss:2+")) for _ in range(2))
+    assert a == b and hash(a) == hash(b) and a != faults.loss_hook(faults.parse("nan_policy_loss:3+"))
+
+
+def test_checkpoint_hook_fails_only_its_iteration():
+    hook = faults.before_publish(faults.parse("enospc_checkpoint:2"))
+    hook(1)
+    hook(3)
+    with pytest.raises(OSError) as exc:
+        hook(2)
+    assert exc.value.errno == errno.ENOSPC
+
+
+def test_loss_hook_is_part_of_the_jit_cache_key():
+    """Two different hooks give two compiled iterations with different results; an equal hook
+    reuses the compiled one. NaN policy losses in iteration 1 discard all its policy updates."""
+    cfg = E2E_CFG
+    hook = faults.loss_hook(faults.parse("nan_policy_loss:1"))
+    clean, hooked = jit_iteration(cfg, 0), jit_iteration(cfg, 0, hook)
+    assert hooked is not clean
+    assert jit_iteration(cfg, 0, faults.loss_hook(faults.parse("nan_policy_loss:1"))) is hooked
+    _, m_clean = clean(init_train_state(cfg, jax.random.PRNGKey(0)))  # (the state is donated)
+    _, m_hooked = hooked(init_train_state(cfg, jax.random.PRNGKey(0)))
+    assert float(m_clean["policy_total_notfinite"]) == 0
+    assert float(m_hooked["policy_total_notfinite"]) == cfg.policy_batches and math.isnan(m_hooked["policy_loss"])
+    assert float(m_hooked["transition_loss"]) == float(m_clean["transition_loss"])  # upsilon: the same updates
+    assert float(m_hooked["J_stationary"]) != float(m_clean["J_stationary"])  # pi did not learn
 
 
 # --- the optimizer never applies a non-finite update ---------------------------------------

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from jaxtp import checkpoint as ckpt
-from jaxtp.run_signals import StopFlag
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run.signals import StopFlag
 
 ROOT = Path(__file__).resolve().parents[1]
 ITERATIONS = 5

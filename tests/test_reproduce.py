@@ -217,7 +217,7 @@ def script():
 
 
 def _exit_code(script, argv, capsys):
-    from jaxtp.cli import run_main
+    from jaxtp.cli.common import run_main
 
     with pytest.raises(SystemExit) as exc:
         run_main(script.main, argv)
@@ -240,8 +240,10 @@ def test_user_errors_exit_2(script, tmp_path, capsys):
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 
-def test_parse_overrides_types_the_values(script):
-    assert script.parse_overrides(["iterations=3", "policy_lr=1e-3", "imagine-sample-policy=false", "targets=mixed"]) \
+def test_parse_overrides_types_the_values():
+    from jaxtp.config import parse_overrides
+
+    assert parse_overrides(["iterations=3", "policy_lr=1e-3", "imagine-sample-policy=false", "targets=mixed"]) \
         == {"iterations": 3, "policy_lr": 1e-3, "imagine_sample_policy": False, "targets": "mixed"}
 
 
@@ -252,8 +254,8 @@ class _FakeTraining:
     def __init__(self):
         self.calls = []
 
-    def __call__(self, cfg, run_dir, resume=False, stop_after=None, progress=True, **kw):
-        from jaxtp import checkpoint as ckpt
+    def __call__(self, cfg, run_dir, resume=False, stop_after=None, progress_fn=None, **kw):
+        from jaxtp.run import checkpoint as ckpt
 
         run_dir = Path(run_dir)
         assert resume == (run_dir / "config.json").is_file()  # resume exactly when a run exists
@@ -266,11 +268,11 @@ class _FakeTraining:
 
 
 def test_training_keeps_an_early_snapshot_and_resumes(script, tmp_path, monkeypatch):
-    import jaxtp.runner
+    import jaxtp.run.runner
     from jaxtp.config import preset
 
     fake = _FakeTraining()
-    monkeypatch.setattr(jaxtp.runner, "run_training", fake)
+    monkeypatch.setattr(jaxtp.run.runner, "run_training", fake)
     cfg = preset("tiny", iterations=40)
     run = tmp_path / "run"
     script.train_regime(cfg, run, progress=False)

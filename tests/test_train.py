@@ -1,4 +1,4 @@
-"""Algorithm 1's pieces (jaxtp.train) and the runner around them (jaxtp.runner): which model an
+"""Algorithm 1's pieces (jaxtp.train) and the runner around them (jaxtp.run.runner): which model an
 update touches, one whole iteration, policy_delay, the scanned ``make_train``, resume and
 multi-seed runs reproducing single uninterrupted runs. (Learning itself: tests/test_learning.py.)"""
 
@@ -16,7 +16,7 @@ import pytest
 
 from jaxtp import memory as mem
 from jaxtp.config import preset
-from jaxtp.runner import run_training
+from jaxtp.run.runner import run_training
 from jaxtp.train import (
     init_train_state,
     jit_iteration,
@@ -157,12 +157,19 @@ def without_wall(rows):
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     run = tmp_path_factory.mktemp("uninterrupted")
-    final = run_training(E2E_CFG, run, progress=False)
-    return run, final
+    calls = []
+    final = run_training(E2E_CFG, run, progress_fn=lambda it, metrics: calls.append((it, metrics)))
+    return run, final, calls
+
+
+def test_progress_fn_gets_each_iteration_and_its_metrics_row(uninterrupted):
+    run, _, calls = uninterrupted
+    assert [it for it, _ in calls] == [1, 2, 3]
+    assert [m for _, m in calls] == read_rows(run)  # the rows of metrics.csv, as written
 
 
 def test_run_writes_the_promised_files(uninterrupted):
-    run, final = uninterrupted
+    run, final, _ = uninterrupted
     assert set(final) == {"iterations", "J_stationary", "J_moving", "lqr_J_stationary", "lqr_J_moving", "wall_s"}
     assert final["iterations"] == E2E_CFG.iterations
     assert json.loads((run / "final.json").read_text()) == final
@@ -176,20 +183,20 @@ def test_run_writes_the_promised_files(uninterrupted):
 
 
 def test_resume_after_stopping_gives_the_uninterrupted_metrics(uninterrupted, tmp_path):
-    run, final = uninterrupted
+    run, final, _ = uninterrupted
     part = tmp_path / "resumed"
-    stopped = run_training(E2E_CFG, part, stop_after=1, progress=False)
+    stopped = run_training(E2E_CFG, part, stop_after=1)
     assert stopped["iterations"] == 1 and len(read_rows(part)) == 1
-    resumed = run_training(E2E_CFG, part, resume=True, progress=False)
+    resumed = run_training(E2E_CFG, part, resume=True)
     assert without_wall(read_rows(part)) == without_wall(read_rows(run))  # exactly
     assert {k: v for k, v in resumed.items() if k != "wall_s"} == {k: v for k, v in final.items() if k != "wall_s"}
 
 
 @pytest.mark.slow
 def test_two_seeds_equal_two_single_seed_runs(uninterrupted, tmp_path):
-    run0, _ = uninterrupted
-    final2 = run_training(E2E_CFG, tmp_path / "two", n_seeds=2, progress=False)
-    run_training(dataclasses.replace(E2E_CFG, seed=1), tmp_path / "one", progress=False)
+    run0, _, _ = uninterrupted
+    final2 = run_training(E2E_CFG, tmp_path / "two", n_seeds=2)
+    run_training(dataclasses.replace(E2E_CFG, seed=1), tmp_path / "one")
     rows2 = without_wall(read_rows(tmp_path / "two"))
     assert sorted({r["seed"] for r in rows2}) == [0.0, 1.0] and len(rows2) == 2 * E2E_CFG.iterations
     singles = {0: without_wall(read_rows(run0)), 1: without_wall(read_rows(tmp_path / "one"))}

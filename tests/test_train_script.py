@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from conftest import load_script
 
-from jaxtp.cli import run_main
-from jaxtp.runner import FINAL_KEYS
+from jaxtp.cli.common import run_main
+from jaxtp.run.runner import FINAL_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "train.py"

@@ -1,14 +1,14 @@
-"""The reproduction report (``scripts/reproduce.py``): one small module per job.
+"""The reproduction report (``scripts/reproduce.py``) and the evaluation scripts' figures and CSV
+files: one small module per job.
 
 - ``runs_view``: the two training runs read back (final and early states, metrics);
 - ``data``: every number the report shows (evaluations, predictions, sweeps, lower bound);
 - ``claims``: the paper's claims decided from those numbers;
 - ``learning_curves``, ``predictions``, ``trajectories``, ``gamma_plot``, ``lqr_states``,
   ``animation``: one figure (and the CSV behind it) each; ``canvas``: shared figure plumbing;
-- ``markdown``: ``report.md``; ``build``: the whole report directory.
+  ``tables``: output folders and CSV writing;
+- ``markdown``: ``report.md``; ``build``: the whole report directory (``build_report``).
+
+Nothing is imported here (``tables``, ``canvas`` and ``gamma_plot`` stay free of JAX for the
+evaluation scripts): import the module you need.
 """
-
-from jaxtp.report.build import build_report
-from jaxtp.report.data import Settings
-
-__all__ = ["Settings", "build_report"]

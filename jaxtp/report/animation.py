@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxtp.report import canvas
-from jaxtp.report_io import write_csv
+from jaxtp.report.tables import write_csv
 
 
 def write_animation_csv(path, panels: dict[str, object], stride: int):

@@ -18,7 +18,7 @@ from jaxtp.report import animation, canvas, claims as cl, gamma_plot, learning_c
 from jaxtp.report import predictions, trajectories
 from jaxtp.report.data import ReportData, Settings, compute
 from jaxtp.report.runs_view import RunView
-from jaxtp.report_io import ensure_out_dir
+from jaxtp.report.tables import ensure_out_dir
 
 
 def _finite_or_none(x):
@@ -110,7 +110,7 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
         "Paper: 'both models learned on stationary as well as moving targets perform close to the LQR under "
         "different perturbation conditions, but no model can reach the targets when the rotation becomes larger "
         "than γ = 90°.' The lower bound is optimized separately at every γ (it knows the rotation).",
-        gamma_plot.plot_gamma_sweep(figs / "gamma_sweep.png", data.gammas, curves),
+        gamma_plot.plot_gamma_sweep(figs / "gamma_sweep.png", data.gammas, curves, fail_gamma=90.0),
         gamma_plot.write_gamma_csv(dat / "gamma_sweep.csv", data.gammas, curves))
 
     st = data.lqr_states

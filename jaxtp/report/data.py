@@ -2,7 +2,7 @@
 final policies (gamma 0 and the perturbation angle), auto-regressive predictions, gamma sweeps
 of both models, the LQR and the open-loop lower bound, and the LQR's state evolution.
 
-Evaluations use each run's evaluation key and noise (``jaxtp.train.evaluation_key``), so the
+Evaluations use each run's evaluation key and noise (``jaxtp.evaluate.evaluation_key``), so the
 final policy's J here equals the last row of the run's ``metrics.csv``; the LQR is evaluated
 with the stationary run's key (the runner's LQR reference does the same per run).
 """
@@ -22,7 +22,6 @@ from jaxtp.envs import plane
 from jaxtp.report.lqr_states import LQRStates, lqr_state_evolution
 from jaxtp.report.predictions import ARPrediction, ar_prediction
 from jaxtp.report.runs_view import RunView
-from jaxtp.train import evaluation_key, policy_controller
 from jaxtp.validation import ConfigError
 
 
@@ -90,8 +89,8 @@ def _get(tree):
 def _model_numbers(view: RunView, gammas, settings: Settings) -> ModelNumbers:
     cfg = view.config
     env = cfg.env_params().replace(rotation_deg=0.0)
-    key = evaluation_key(view.final_state)
-    ctrl = policy_controller(cfg, deterministic=True)
+    key = ev.evaluation_key(view.final_state)
+    ctrl = ev.policy_controller(cfg, deterministic=True)
     final_p, early_p = view.final_state.policy_params, view.early_state.policy_params
     final = _get(ev.evaluate_both(key, ctrl, final_p, env))
     early = _get(ev.evaluate_both(key, ctrl, early_p, env))
@@ -121,7 +120,7 @@ def compute(views: dict[str, RunView], settings: Settings) -> ReportData:
     t0 = time.time()
     base = views["stationary"]
     env = base.config.env_params().replace(rotation_deg=0.0)
-    key = evaluation_key(base.final_state)
+    key = ev.evaluation_key(base.final_state)
     lqr_ctrl, K = LQRController(float(env.u_max)), LQRController.params(float(env.kappa))
     lqr = _get(ev.evaluate_both(key, lqr_ctrl, K, env))
     lqr_perturbed = _get(ev.evaluate_both(key, lqr_ctrl, K, env.replace(rotation_deg=settings.perturb_gamma)))

@@ -1,14 +1,19 @@
-"""J against the control rotation gamma (the right-hand graph of the paper's trajectory figure):
-both learned models, the LQR and the open-loop lower bound, on stationary and moving targets."""
+"""J against the control rotation gamma: the figure (the right-hand graph of the paper's
+trajectory figure, and the evaluation scripts' ``sweep.png``) and its CSV files.
+
+A sweep is ``jaxtp.evaluate.gamma_sweep``'s output, ``{"stationary": [G, 8], "moving": [G, 8]}``
+(J per gamma and target); ``curves`` maps a label to one sweep.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from jaxtp.report import canvas
-from jaxtp.report_io import write_csv
+from jaxtp.report.tables import write_csv
 
 CONDITIONS = ("stationary", "moving")
+TITLE = "Evaluation cost J against the control rotation γ"
 
 
 def sweep_mean(sweep: dict) -> dict[str, np.ndarray]:
@@ -28,6 +33,13 @@ def write_gamma_csv(path, gammas, curves: dict[str, dict]):
     return write_csv(path, ["gamma_deg", "controller", "condition", "J_mean", *[f"J_target{i}" for i in range(n)]], rows)
 
 
+def write_sweep_csv(path, gammas, sweep: dict):
+    """``gamma_deg,J_stationary,J_moving`` (mean J over targets), one row per gamma of one sweep."""
+    mean = sweep_mean(sweep)
+    rows = zip(np.asarray(gammas, np.float64).tolist(), mean["stationary"].tolist(), mean["moving"].tolist())
+    return write_csv(path, ["gamma_deg", "J_stationary", "J_moving"], rows)
+
+
 STYLES = {
     "model trained on stationary targets": dict(color=canvas.COLOURS["policy_stationary"], ls="-", marker="o"),
     "model trained on moving targets": dict(color=canvas.COLOURS["policy_moving"], ls="-", marker="s"),
@@ -36,23 +48,30 @@ STYLES = {
 }
 
 
-def plot_gamma_sweep(path, gammas, curves: dict[str, dict], fail_gamma: float = 90.0):
-    """One panel per target condition; ``curves``: label -> ``gamma_sweep`` output."""
+def plot_gamma_sweep(path, gammas, curves: dict[str, dict], title: str = TITLE, fail_gamma: float | None = None):
+    """One panel per target condition, one line per label of ``curves`` (label -> sweep; the
+    labels of ``STYLES`` keep their style, others take the colour cycle); ``fail_gamma``: dashed
+    lines at +-that angle. Writes a PNG."""
     gammas = np.asarray(gammas, np.float64)
+    full_circle = gammas.size > 0 and gammas.min() <= -180 and gammas.max() >= 180
     fig = canvas.new_figure("gamma_sweep")
     axes = fig.subplots(1, 2, sharey=True)
     for ax, c in zip(axes, CONDITIONS):
-        for label, sweep in curves.items():
-            style = STYLES.get(label, {})
+        for i, (label, sweep) in enumerate(curves.items()):
+            style = STYLES.get(label, dict(color=f"C{i % 10}", ls="-", marker="o"))
             ax.plot(gammas, sweep_mean(sweep)[c], ms=3.5, lw=1.5, label=label, **style)
-        for g in (-fail_gamma, fail_gamma):
-            ax.axvline(g, color="0.6", lw=0.8, ls="--")
-        ax.set_xticks(np.arange(-180, 181, 45))
-        ax.set_xlim(-185, 185)
+        if fail_gamma is not None:
+            for g in (-fail_gamma, fail_gamma):
+                ax.axvline(g, color="0.6", lw=0.8, ls="--")
+        if full_circle:
+            ax.set_xticks(np.arange(-180, 181, 45))
+            ax.set_xlim(-185, 185)
         ax.set_xlabel(canvas.GAMMA_LABEL)
         ax.set_title(f"{c} targets", fontsize="medium")
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel(canvas.J_LABEL + " (mean over 8 targets)")
     axes[0].legend(fontsize="small", loc="upper center")
-    fig.suptitle("Evaluation cost J against the control rotation γ (dashed lines: γ = ±90°)")
+    if fail_gamma is not None:
+        title += f" (dashed lines: γ = ±{fail_gamma:g}°)"
+    fig.suptitle(title)
     return canvas.save_png(fig, path)

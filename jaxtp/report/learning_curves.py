@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxtp.report import canvas
-from jaxtp.report_io import write_csv
+from jaxtp.report.tables import write_csv
 
 COLUMNS = ("pred_mse_1step", "pred_mse_ar", "J_stationary", "J_moving", "lqr_J_stationary", "lqr_J_moving")
 

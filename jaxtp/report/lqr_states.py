@@ -19,7 +19,7 @@ from jaxtp.baselines.lqr import LQRController
 from jaxtp.envs import plane
 from jaxtp.envs import targets as tg
 from jaxtp.report import canvas
-from jaxtp.report_io import write_csv
+from jaxtp.report.tables import write_csv
 from jaxtp.rollout import cost_J, rollout
 
 START = (-0.5, 0.5)

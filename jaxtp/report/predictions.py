@@ -14,14 +14,13 @@ import dataclasses
 import functools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxtp import algorithms as alg
 from jaxtp.config import TrainConfig
-from jaxtp.memory import Episodes
+from jaxtp.evaluate import evaluation_episodes
 from jaxtp.report import canvas
-from jaxtp.report_io import write_csv
+from jaxtp.report.tables import write_csv
 
 
 @dataclasses.dataclass
@@ -41,19 +40,9 @@ def _ar_program(cfg: TrainConfig):
     return jax.jit(run)
 
 
-def episodes_of(results: dict) -> Episodes:
-    """The 16 evaluation episodes (stationary first) of ``{"stationary", "moving"}`` results."""
-    trajs = [results["stationary"].traj, results["moving"].traj]
-    return Episodes(
-        obs=jnp.concatenate([t.obs for t in trajs]),
-        target=jnp.concatenate([t.target for t in trajs]),
-        action=jnp.concatenate([t.action for t in trajs]),
-    )
-
-
 def ar_prediction(cfg: TrainConfig, transition_params, results: dict) -> ARPrediction:
     """Auto-regressive predictions of ``transition_params`` on the episodes of ``results``."""
-    episodes = episodes_of(results)
+    episodes = evaluation_episodes(results)
     one, ar, preds = jax.device_get(_ar_program(cfg)(transition_params, episodes))
     return ARPrediction(float(one), float(ar), cfg.warmup_steps, np.asarray(preds), np.asarray(episodes.obs))
 

@@ -17,10 +17,10 @@ from typing import Any
 
 import jax
 
-from jaxtp import checkpoint as ckpt
 from jaxtp.config import TrainConfig
-from jaxtp.runner import initial_state
-from jaxtp.runs import load_run
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run.reader import load_run
+from jaxtp.train import initial_state
 from jaxtp.validation import ConfigError
 
 REGIMES = ("stationary", "moving")  # run names = the training targets

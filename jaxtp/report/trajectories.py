@@ -1,10 +1,12 @@
 """Trajectory figures of the 8-target task: the task layout (the paper's "Eight equidistant
-targets" figure) and the A-H grid of "Example trajectory plots" (rows: stationary and moving
-targets; columns: early policy, final policy, LQR, LQR under gamma = 60 degrees)."""
+targets" figure), the A-H grid of "Example trajectory plots" (rows: stationary and moving
+targets; columns: early policy, final policy, LQR, LQR under gamma = 60 degrees) and the
+evaluation scripts' one-row ``trajectories.png``."""
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Mapping
 
 import jax
 import jax.numpy as jnp
@@ -12,7 +14,7 @@ import numpy as np
 
 from jaxtp.envs import targets as tg
 from jaxtp.report import canvas
-from jaxtp.report_io import write_csv
+from jaxtp.report.tables import write_csv
 
 
 @dataclasses.dataclass
@@ -63,6 +65,24 @@ def plot_trajectory_grid(path, rows: list[tuple[str, list[Panel]]], limit: float
     fig.get_layout_engine().set(rect=(0, 0.05, 1, 0.95))
     if suptitle:
         fig.suptitle(suptitle)
+    return canvas.save_png(fig, path)
+
+
+def plot_trajectories(path, results: Mapping[str, object], title: str | None = None, limit: float = 1.0):
+    """One panel per ``EvalResult`` in ``results`` (label -> result): the true positions of
+    every episode (solid), the target's path (dotted) and its final position (x). PNG."""
+    n = max(len(results), 1)
+    fig = canvas.figure_of_size(4.2 * n, 4.4)
+    for k, (label, result) in enumerate(results.items()):
+        ax = fig.add_subplot(1, n, k + 1)
+        _draw_episodes(ax, result, limit)
+        J = float(np.mean(np.asarray(result.J_per_target)))
+        ax.set_title(f"{label}: J = {J:.3f}", fontsize="medium")
+        ax.set_xlabel("x1 [units]")
+        if k == 0:
+            ax.set_ylabel("x2 [units]")
+    if title:
+        fig.suptitle(title)
     return canvas.save_png(fig, path)
 
 

@@ -1,7 +1,7 @@
 """Running a training job on disk: config, metrics, checkpoints, resume, lock, final summary.
 
 ``<run>/config.json``, ``<run>/metrics.csv`` (one row per iteration and seed),
-``<run>/checkpoints/`` (see ``jaxtp.checkpoint``), ``<run>/final.json``, ``<run>/.lock``.
+``<run>/checkpoints/`` (see ``jaxtp.run.checkpoint``), ``<run>/final.json``, ``<run>/.lock``.
 
 Reliability: the checkpoint (state and metrics so far) is the source of truth; ``metrics.csv``
 is rewritten from it on resume, so it never runs ahead of the restored iteration. Every random
@@ -9,33 +9,36 @@ draw comes from the seed and the iteration, so a run killed at any moment and re
 exactly like an uninterrupted one. SIGINT/SIGTERM finish the iteration, checkpoint and raise
 ``TrainingStopped`` (exit code ``128 + signal``); ``cfg.max_bad_updates`` consecutive non-finite
 updates of a model raise it too (exit code 3) without checkpointing the bad iteration.
+
+Reporting: ``progress_fn(iteration, metrics)`` (as Brax's) is called after each iteration is
+saved; what the run says besides (which checkpoint it resumes, damaged checkpoints moved aside,
+injected faults) goes to the ``logging`` logger ``jaxtp.run.runner``. Only this module reads
+``JAXTP_FAULT`` (``jaxtp.run.faults``): once per run, into the iteration's ``loss_hook`` and the
+checkpoints' ``before_publish`` hook.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import shutil
-import sys
 import tempfile
 import time
 import warnings
 from pathlib import Path
+from typing import Callable
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxtp import checkpoint as ckpt
-from jaxtp import faults
 from jaxtp.baselines.lqr import LQRController
 from jaxtp.config import TrainConfig
-from jaxtp.evaluate import evaluate_both
-from jaxtp.progress import Progress
-from jaxtp.run_files import (  # noqa: F401  (re-exported)
-    RESUMABLE_FIELDS,
-    RunWriteError,
+from jaxtp.evaluate import evaluate_both, evaluation_key
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run import faults
+from jaxtp.run.files import (
     atomic_write_text,
     check_resume_config,
     config_difference,
@@ -44,15 +47,16 @@ from jaxtp.run_files import (  # noqa: F401  (re-exported)
     write_metrics_csv,
     writing,
 )
-from jaxtp.run_lock import RunLock, _alive, _read_pid  # noqa: F401  (re-exported)
-from jaxtp.run_signals import StopFlag
-from jaxtp.sharding import place_seeds
-from jaxtp.train import evaluation_key, init_train_state, jit_iteration
+from jaxtp.run.lock import RunLock
+from jaxtp.run.signals import StopFlag
+from jaxtp.train import initial_state, jit_iteration
 from jaxtp.validation import ConfigError
 
-_StopFlag = StopFlag  # the old private name
+log = logging.getLogger(__name__)
+
 FINAL_KEYS = ("J_stationary", "J_moving", "lqr_J_stationary", "lqr_J_moving")
 EXIT_NONFINITE = 3  # TrainingStopped.exit_code after repeated non-finite updates
+ProgressFn = Callable[[int, dict], None]  # (iterations done, that iteration's metrics row)
 
 
 class TrainingStopped(RuntimeError):
@@ -69,28 +73,14 @@ def resume_hint(run_dir: Path) -> str:
     return f"python scripts/train.py --out {run_dir} --resume"
 
 
-def seed_keys(cfg: TrainConfig, n_seeds: int):
-    """Seed ``i`` of a run is ``cfg.seed + i``: a multi-seed run equals single-seed runs."""
-    return jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(max(n_seeds, 1))])
-
-
-def initial_state(cfg: TrainConfig, n_seeds: int):
-    keys = seed_keys(cfg, n_seeds)
-    if n_seeds:
-        return place_seeds(jax.vmap(lambda k: init_train_state(cfg, k))(keys))
-    return init_train_state(cfg, keys[0])
-
-
 def lqr_reference(cfg: TrainConfig, state, n_seeds: int) -> list[dict]:
     """The LQR's J on exactly the evaluation episodes (same noise) of each seed."""
     env = cfg.env_params().replace(rotation_deg=0.0)
     K = LQRController.params(cfg.kappa)
-    keys = [evaluation_key(jax.tree.map(lambda a: a[i], state)) for i in range(n_seeds)] if n_seeds else [
-        evaluation_key(state)
-    ]
+    seeds = [jax.tree.map(lambda a: a[i], state) for i in range(n_seeds)] if n_seeds else [state]
     out = []
-    for k in keys:
-        res = evaluate_both(k, LQRController(cfg.u_max), K, env)
+    for s in seeds:
+        res = evaluate_both(evaluation_key(s), LQRController(cfg.u_max), K, env)
         out.append({"lqr_J_stationary": float(res["stationary"].J), "lqr_J_moving": float(res["moving"].J)})
     return out
 
@@ -106,8 +96,9 @@ def summarize(rows: list[dict], n_seeds: int, wall_s: float) -> dict:
 
 
 def _row_metrics(metrics: dict, seed_index: int, n_seeds: int) -> dict:
-    pick = (lambda v: v[seed_index]) if n_seeds else (lambda v: v)
-    return {k: float(pick(v)) for k, v in metrics.items()}
+    if n_seeds:
+        return {k: float(v[seed_index]) for k, v in metrics.items()}
+    return {k: float(v) for k, v in metrics.items()}
 
 
 def bad_update_message(cfg: TrainConfig, rows: list[dict], iteration: int) -> str | None:
@@ -119,8 +110,11 @@ def bad_update_message(cfg: TrainConfig, rows: list[dict], iteration: int) -> st
             count = r[f"{model}_notfinite_count"]
             if count < cfg.max_bad_updates:
                 continue
-            finite = [(q["iteration"], q[f"{model}_loss"]) for q in rows
-                      if q["seed"] == r["seed"] and math.isfinite(q[f"{model}_loss"])]
+            finite = [
+                (q["iteration"], q[f"{model}_loss"])
+                for q in rows
+                if q["seed"] == r["seed"] and math.isfinite(q[f"{model}_loss"])
+            ]
             last = f"{finite[-1][1]:.6g} at iteration {finite[-1][0]}" if finite else "none"
             where = f" (seed {r['seed']})" if seeds > 1 else ""
             return (
@@ -132,13 +126,19 @@ def bad_update_message(cfg: TrainConfig, rows: list[dict], iteration: int) -> st
 
 
 def _check_options(n_seeds, keep, checkpoint_every, stop_after) -> None:
-    for name, value, lo in (("--seeds", n_seeds, 1), ("--keep", keep, 1), ("--checkpoint-every", checkpoint_every, 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise ConfigError(f"{name} must be an integer of at least {lo}, got {value!r}")
+    for name, value in (("--seeds", n_seeds), ("--keep", keep), ("--checkpoint-every", checkpoint_every)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{name} must be an integer of at least 1, got {value!r}")
     if stop_after is not None and (not isinstance(stop_after, int) or stop_after < 0):
         raise ConfigError(f"stop_after must be a non-negative integer, got {stop_after!r}")
-    if faults.configured():
-        print(f"warning: {faults.ENV}={os.environ[faults.ENV]} injects test faults", file=sys.stderr)
+
+
+def _fault_hooks():
+    """``(loss_hook, before_publish)`` from ``JAXTP_FAULT`` (both None when unset), read once."""
+    text, switched_on = faults.from_environment()
+    if switched_on:
+        log.warning("%s=%s injects test faults", faults.ENV, text)
+    return faults.loss_hook(switched_on), faults.before_publish(switched_on)
 
 
 def _prepare_dir(run_dir: Path) -> None:
@@ -156,10 +156,10 @@ def _prepare_dir(run_dir: Path) -> None:
 
 def _restore(cfg: TrainConfig, n_seeds: int, run_dir: Path, template):
     """``(state, rows)`` of the newest valid checkpoint (``(template, [])`` when none yet), saying
-    which on stderr; damaged newer checkpoints are reported and moved aside."""
+    which in the log; damaged newer checkpoints are reported and moved aside."""
     ckpt_dir = run_dir / "checkpoints"
     if not ckpt.list_checkpoints(ckpt_dir):
-        print(f"no checkpoint in {ckpt_dir} yet; starting from iteration 0", file=sys.stderr)
+        log.info("no checkpoint in %s yet; starting from iteration 0", ckpt_dir)
         return template, []
 
     def compatible(manifest):
@@ -177,16 +177,32 @@ def _restore(cfg: TrainConfig, n_seeds: int, run_dir: Path, template):
         except ckpt.CheckpointMismatch as exc:
             raise ConfigError(f"cannot resume: {exc}") from None
     for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+        log.warning("%s", w.message)
     for newer in (p for p in ckpt.list_checkpoints(ckpt_dir) if p.name > path.name):
         aside = newer.with_name(f".damaged-{newer.name}")
         with writing(f"checkpoint directory {ckpt_dir}", run_dir):
             if aside.exists():
                 shutil.rmtree(aside)
             os.rename(newer, aside)
-        print(f"warning: moved damaged {newer.name} aside to {aside.name}", file=sys.stderr)
-    print(f"resuming from {path} (iteration {manifest['iteration']})", file=sys.stderr)
+        log.warning("moved damaged %s aside to %s", newer.name, aside.name)
+    log.info("resuming from %s (iteration %s)", path, manifest["iteration"])
     return state, manifest["metrics"]
+
+
+def _start(cfg: TrainConfig, run_dir: Path, n_seeds: int, resume: bool):
+    """Under the lock: check a resume against the saved run, or refuse to overwrite one; the
+    ``(state, rows)`` to continue from."""
+    if resume:
+        saved_cfg, saved_seeds = load_config(run_dir)
+        check_resume_config(saved_cfg, cfg)
+        if saved_seeds != max(n_seeds, 1):
+            raise ConfigError(f"cannot resume: --seeds {n_seeds} here but {saved_seeds} in the saved run")
+    elif (run_dir / "config.json").exists():
+        raise ConfigError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+    state = initial_state(cfg, n_seeds if n_seeds > 1 else 0)
+    if resume:
+        return _restore(cfg, n_seeds, run_dir, state)
+    return state, []
 
 
 def run_training(
@@ -196,34 +212,27 @@ def run_training(
     resume: bool = False,
     keep: int = 3,
     checkpoint_every: int = 1,
-    progress: bool = True,
+    progress_fn: ProgressFn | None = None,
     stop_after: int | None = None,
 ) -> dict:
     """Train (or resume) ``cfg`` in ``run_dir``; returns the ``final.json`` dict.
 
     ``n_seeds > 1`` trains seeds ``cfg.seed .. cfg.seed + n_seeds - 1`` in one vmapped program.
-    ``stop_after`` stops (with a checkpoint) after that many iterations in total.
+    ``progress_fn(iteration, metrics)`` is called after each iteration is written, with the
+    iterations done and that iteration's ``metrics.csv`` row (of the last seed; every seed's row
+    is in the file). ``stop_after`` stops (with a checkpoint) after that many iterations in total.
     Raises ``ConfigError`` for bad input, ``RunWriteError`` when a file cannot be written and
     ``TrainingStopped`` on a signal or repeated non-finite updates."""
     run_dir = Path(run_dir)
     _check_options(n_seeds, keep, checkpoint_every, stop_after)
+    loss_hook, before_publish = _fault_hooks()
     if resume:
         load_config(run_dir)  # a clear error before creating anything
     _prepare_dir(run_dir)
     vmapped = n_seeds if n_seeds > 1 else 0
     ckpt_dir = run_dir / "checkpoints"
     with RunLock(run_dir), StopFlag() as stop:
-        if resume:
-            saved_cfg, saved_seeds = load_config(run_dir)
-            check_resume_config(saved_cfg, cfg)
-            if saved_seeds != max(n_seeds, 1):
-                raise ConfigError(f"cannot resume: --seeds {n_seeds} here but {saved_seeds} in the saved run")
-        elif (run_dir / "config.json").exists():
-            raise ConfigError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
-        state = initial_state(cfg, vmapped)
-        rows: list[dict] = []
-        if resume:
-            state, rows = _restore(cfg, n_seeds, run_dir, state)
+        state, rows = _start(cfg, run_dir, n_seeds, resume)
         start = int(np.max(np.asarray(state.iteration)))
         end = cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)
         with writing("config.json and metrics.csv", run_dir):
@@ -233,8 +242,7 @@ def run_training(
                 (run_dir / "final.json").unlink(missing_ok=True)
         info = {"config": cfg.to_dict(), "seeds": max(n_seeds, 1)}
         lqr = lqr_reference(cfg, state, vmapped)
-        step = jit_iteration(cfg, vmapped)
-        bar = Progress(end, start, enabled=progress)
+        step = jit_iteration(cfg, vmapped, loss_hook)
         t_run = time.time()
         wall_before = sum(r["wall_s"] for r in rows if r["seed"] == cfg.seed)
         it = start
@@ -245,17 +253,18 @@ def run_training(
                 metrics = jax.device_get(metrics)
                 wall = time.time() - t0
                 for s in range(max(n_seeds, 1)):
-                    rows.append({"iteration": it + 1, "seed": cfg.seed + s, **_row_metrics(metrics, s, vmapped),
-                                 **lqr[s], "wall_s": wall})
+                    row = {"iteration": it + 1, "seed": cfg.seed + s, **_row_metrics(metrics, s, vmapped)}
+                    rows.append({**row, **lqr[s], "wall_s": wall})
                 state = new_state
                 signum = stop.signum  # read once: the same answer for the checkpoint and the stop
                 message = bad_update_message(cfg, rows, it + 1)
                 if message is None and ((it + 1) % checkpoint_every == 0 or it + 1 == end or signum):
                     with writing(f"the checkpoint of iteration {it + 1}", run_dir):
-                        ckpt.save(ckpt_dir, it + 1, state, rows, keep=keep, info=info)
+                        ckpt.save(ckpt_dir, it + 1, state, rows, keep=keep, info=info, before_publish=before_publish)
                 with writing("metrics.csv", run_dir):
                     write_metrics_csv(run_dir / "metrics.csv", rows)
-                bar.update(it + 1, rows[-1])
+                if progress_fn is not None:
+                    progress_fn(it + 1, dict(rows[-1]))
                 if message:
                     raise TrainingStopped(f"{message}; the checkpoints in {ckpt_dir} are intact", EXIT_NONFINITE)
                 if signum:
@@ -270,7 +279,6 @@ def run_training(
             raise TrainingStopped(
                 f"interrupted during iteration {it + 1} ({where}); resume with: {resume_hint(run_dir)}", 130
             ) from None
-        bar.close()
         final = summarize(rows, max(n_seeds, 1), wall_before + time.time() - t_run) if rows else {}
         with writing("final.json", run_dir):
             atomic_write_text(run_dir / "final.json", json.dumps(final, indent=2))

@@ -1,4 +1,4 @@
-"""Test-only fault switches, set through the environment variable ``JAXTP_FAULT``.
+"""Test-only fault injection, switched on by the environment variable ``JAXTP_FAULT``.
 
 ``JAXTP_FAULT`` holds comma-separated ``<kind>:<iterations>`` items; ``<iterations>`` is ``I``
 (iteration ``I`` only, 1-based), ``I-J`` (``I`` to ``J``) or ``I+`` (``I`` and every later one):
@@ -8,12 +8,14 @@
 - ``nan_transition_loss`` / ``nan_policy_loss``: the loss itself (and so its gradient) is NaN;
 - ``kill_in_checkpoint``: the process SIGKILLs itself while writing that iteration's checkpoint
   (after the files are written, before the rename that publishes them);
-- ``enospc_checkpoint``: writing that iteration's checkpoint fails with ``OSError(ENOSPC)``.
+- ``enospc_checkpoint``: writing that iteration's checkpoint fails with ``OSError(ENOSPC)``
+  (after the files are written, before they are published; nothing of it remains).
 
-The ``nan_*`` switches are read when the iteration is traced (``jaxtp.train.jit_iteration``
-compiles once per config and process: set the variable before the first iteration); without
-them the traced program is unchanged. The others are read when the checkpoint is written.
-Example: ``JAXTP_FAULT=nan_policy_loss:3+ python scripts/train.py --preset tiny --out /tmp/r``.
+Only ``jaxtp.run.runner`` reads the variable, once per ``run_training``, and turns it into two
+explicit hooks: ``loss_hook`` (a hashable ``LossFaults``, passed to ``jaxtp.train.jit_iteration``
+and part of its cache key) and ``before_publish`` (a ``CheckpointFaults``, passed to
+``jaxtp.run.checkpoint.save``). Without faults both are None and the traced program is the
+plain one. Example: ``JAXTP_FAULT=nan_policy_loss:3+ python scripts/train.py --preset tiny --out /tmp/r``.
 """
 
 from __future__ import annotations
@@ -66,13 +68,10 @@ def parse(text: str) -> tuple[Fault, ...]:
     return tuple(out)
 
 
-def active(kind: str) -> tuple[Fault, ...]:
-    """The configured faults of ``kind`` (read from the environment now)."""
-    return tuple(f for f in parse(os.environ.get(ENV, "")) if f.kind == kind)
-
-
-def hits(kind: str, iteration: int) -> bool:
-    return any(f.hits(int(iteration)) for f in active(kind))
+def from_environment() -> tuple[str, tuple[Fault, ...]]:
+    """``(value, faults)`` of ``JAXTP_FAULT`` now (``("", ())`` when unset)."""
+    text = os.environ.get(ENV, "")
+    return text, parse(text)
 
 
 def _traced_hits(faults: tuple[Fault, ...], iteration):
@@ -102,35 +101,47 @@ def _poison_bwd(scale, g):
 _poison_grad.defvjp(_poison_fwd, _poison_bwd)
 
 
-def wrap_loss(model: str, loss_fn, completed):
-    """``loss_fn(params, key) -> (loss, aux)`` with this model's ``nan_*`` faults applied to the
-    iteration after ``completed`` (``TrainState.iteration``); ``loss_fn`` itself when none is set."""
-    grad_faults, loss_faults = active(f"nan_{model}_grad"), active(f"nan_{model}_loss")
-    if not grad_faults and not loss_faults:
-        return loss_fn
+@dataclasses.dataclass(frozen=True)
+class LossFaults:
+    """A ``jaxtp.train.LossHook``: ``hook(model, loss, iteration) -> loss`` with this model's
+    ``nan_*`` faults applied in the (traced, 1-based) ``iteration``. Frozen and compared by
+    value, so equal fault sets share one compiled iteration."""
 
-    def wrapped(params, key):
-        loss, aux = loss_fn(params, key)
-        iteration = completed + 1
+    faults: tuple[Fault, ...]
+
+    def __call__(self, model: str, loss: jax.Array, iteration: jax.Array) -> jax.Array:
+        loss_faults = tuple(f for f in self.faults if f.kind == f"nan_{model}_loss")
+        grad_faults = tuple(f for f in self.faults if f.kind == f"nan_{model}_grad")
         nan = jnp.float32(jnp.nan)
         if loss_faults:  # multiply (a where() would give a zero, finite gradient)
             loss = loss * jnp.where(_traced_hits(loss_faults, iteration), nan, 1.0).astype(loss.dtype)
         if grad_faults:
             loss = _poison_grad(loss, jnp.where(_traced_hits(grad_faults, iteration), nan, 1.0).astype(loss.dtype))
-        return loss, aux
-
-    return wrapped
+        return loss
 
 
-def checkpoint_write(iteration: int, stage: str) -> None:
-    """Runtime faults inside ``jaxtp.checkpoint.save``: ``stage`` is ``"write"`` (before the files
-    are written) or ``"publish"`` (written, not yet renamed into place)."""
-    if stage == "write" and hits("enospc_checkpoint", iteration):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC) + f" (injected by {ENV})")
-    if stage == "publish" and hits("kill_in_checkpoint", iteration):
-        os.kill(os.getpid(), signal.SIGKILL)
+@dataclasses.dataclass(frozen=True)
+class CheckpointFaults:
+    """A ``before_publish(iteration)`` hook for ``jaxtp.run.checkpoint.save``: ``enospc_checkpoint``
+    raises ``OSError(ENOSPC)``, ``kill_in_checkpoint`` SIGKILLs the process."""
+
+    faults: tuple[Fault, ...]
+
+    def __call__(self, iteration: int) -> None:
+        hit = {f.kind for f in self.faults if f.hits(int(iteration))}
+        if "enospc_checkpoint" in hit:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC) + f" (injected by {ENV})")
+        if "kill_in_checkpoint" in hit:
+            os.kill(os.getpid(), signal.SIGKILL)
 
 
-def configured() -> tuple[Fault, ...]:
-    """Every fault in ``JAXTP_FAULT`` (``ConfigError`` when malformed)."""
-    return parse(os.environ.get(ENV, ""))
+def loss_hook(faults: tuple[Fault, ...]) -> LossFaults | None:
+    """The loss hook of the ``nan_*`` faults among ``faults``; None when there are none."""
+    nan = tuple(f for f in faults if f.kind.startswith("nan_"))
+    return LossFaults(nan) if nan else None
+
+
+def before_publish(faults: tuple[Fault, ...]) -> CheckpointFaults | None:
+    """The checkpoint hook of the checkpoint faults among ``faults``; None when there are none."""
+    ckpt = tuple(f for f in faults if f.kind.endswith("_checkpoint"))
+    return CheckpointFaults(ckpt) if ckpt else None

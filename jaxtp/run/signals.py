@@ -1,4 +1,4 @@
-"""SIGINT/SIGTERM during training: finish the iteration, checkpoint, stop (see ``jaxtp.runner``)."""
+"""SIGINT/SIGTERM during training: finish the iteration, checkpoint, stop (see ``jaxtp.run.runner``)."""
 
 from __future__ import annotations
 

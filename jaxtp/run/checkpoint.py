@@ -29,8 +29,6 @@ import jax
 import numpy as np
 from flax import serialization
 
-from jaxtp import faults
-
 STATE_FILE = "state.msgpack"
 MANIFEST_FILE = "manifest.json"
 PREFIX = "ckpt_"
@@ -78,12 +76,21 @@ def _remove_scratch(ckpt_dir: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def save(ckpt_dir: Path, iteration: int, state: Any, metrics: list[dict], keep: int = 3,
-         info: dict | None = None) -> Path:
+def save(
+    ckpt_dir: Path,
+    iteration: int,
+    state: Any,
+    metrics: list[dict],
+    keep: int = 3,
+    info: dict | None = None,
+    before_publish: Callable[[int], None] | None = None,
+) -> Path:
     """Write the checkpoint of ``iteration`` atomically and keep only the newest ``keep``.
 
-    ``info`` (JSON-able, e.g. the config) is stored in the manifest. On any error (a full disk,
-    a read-only directory) nothing of the new checkpoint remains and the older ones are intact."""
+    ``info`` (JSON-able, e.g. the config) is stored in the manifest. ``before_publish(iteration)``
+    runs once the files are written and synced, before the rename that publishes them (the
+    runner's fault hook; an exception there is a failed write). On any error (a full disk, a
+    read-only directory) nothing of the new checkpoint remains and the older ones are intact."""
     if keep < 1:
         raise ValueError(f"keep must be at least 1, got {keep}")
     ckpt_dir = Path(ckpt_dir)
@@ -104,11 +111,11 @@ def save(ckpt_dir: Path, iteration: int, state: Any, metrics: list[dict], keep: 
     os.mkdir(tmp)  # (not mkdtemp: the umask decides the mode, as for any directory)
     old = None
     try:
-        faults.checkpoint_write(iteration, "write")
         _write_file(tmp / STATE_FILE, blob)
         _write_file(tmp / MANIFEST_FILE, json.dumps(manifest).encode())
         _fsync_dir(tmp)
-        faults.checkpoint_write(iteration, "publish")
+        if before_publish is not None:
+            before_publish(iteration)
         if final.exists():  # re-saving an iteration (after a fallback): move the old one aside first
             old = ckpt_dir / f".old-{final.name}"
             shutil.rmtree(old, ignore_errors=True)

@@ -1,9 +1,12 @@
 """Shared command-line conventions: bad input exits with status 2 and one line; ``--debug``
-shows the traceback instead."""
+shows the traceback instead; the library's log lines (``logging`` under ``jaxtp``) go to stderr
+while a script runs, warnings as ``warning: <message>``."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
 import traceback
 from typing import Callable, Sequence
@@ -21,25 +24,45 @@ class ArgumentParser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def parse_bool(text: str) -> bool:
-    """``true/false, yes/no, on/off, 1/0`` (any case) for boolean flags."""
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise ConfigError(f"expected true or false, got {text!r}")
-
-
 def add_debug_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
 
 
+class _StderrHandler(logging.Handler):
+    """Log lines on the current ``sys.stderr`` (looked up at each line, so a replaced stream,
+    e.g. pytest's, is honoured): ``<message>``, or ``warning: <message>`` from WARNING up."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            prefix = "warning: " if record.levelno >= logging.WARNING else ""
+            sys.stderr.write(prefix + record.getMessage() + "\n")
+            sys.stderr.flush()
+        except Exception:  # pragma: no cover - logging's own convention
+            self.handleError(record)
+
+
+@contextlib.contextmanager
+def stderr_logging(level: int = logging.INFO):
+    """While active, the ``jaxtp`` loggers' records of ``level`` and up go to stderr."""
+    logger = logging.getLogger("jaxtp")
+    handler, old_level = _StderrHandler(), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old_level)
+
+
 def run_main(main: Callable[[Sequence[str] | None], int | None], argv: Sequence[str] | None = None) -> None:
-    """Call ``main(argv)``; a user error becomes ``error: <message>`` on stderr and exit 2."""
+    """Call ``main(argv)`` with the library's log lines on stderr; a user error becomes
+    ``error: <message>`` on stderr and exit 2."""
     args = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in args
     try:
-        code = main(args)
+        with stderr_logging():
+            code = main(args)
     except USER_ERRORS as exc:
         if debug:
             traceback.print_exc()

@@ -1,4 +1,9 @@
-"""Reading a saved training run back: its config, newest valid checkpoint and metrics."""
+"""Reading a saved training run back: its config, newest valid checkpoint and metrics.
+
+Imports only what it reads (``jaxtp.run.files`` for config.json, ``jaxtp.run.checkpoint``, and
+``jaxtp.train.initial_state`` for the template the state is read into): never the runner, the
+lock or the signal handling.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +13,10 @@ from typing import Any
 
 import jax
 
-from jaxtp import checkpoint as ckpt
 from jaxtp.config import TrainConfig
-from jaxtp.runner import initial_state, load_config
+from jaxtp.run import checkpoint as ckpt
+from jaxtp.run.files import load_config
+from jaxtp.train import initial_state
 from jaxtp.validation import ConfigError
 
 

@@ -1,24 +1,29 @@
 """Command-line pieces shared by the evaluation scripts (``scripts/evaluate_lqr.py`` and
 ``scripts/evaluate.py``): the common flags and their checks, running one controller on the
 8-target task (and optionally a gamma sweep), the JSON payload, the text table and the files
-written to ``--out``.
+written to ``--out`` (CSV and figures from ``jaxtp.report``).
 
 Nothing here imports JAX at module level, so a script can reject bad input before paying for
-the JAX import; the functions that evaluate import it when called.
+the JAX import; the functions that evaluate or plot import it when called.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
-from jaxtp import report_io
-from jaxtp.cli import add_debug_flag
+from jaxtp.cli.common import add_debug_flag
+from jaxtp.report.gamma_plot import sweep_mean, write_sweep_csv
+from jaxtp.report.tables import ensure_out_dir, write_eval_csv
 from jaxtp.validation import ConfigError
+
+if TYPE_CHECKING:
+    from jaxtp.controller import Controller
 
 VALUE_FLAGS = ("--gamma", "--gammas")
 SWEEP_STEP_DEG = 15.0
@@ -38,7 +43,40 @@ def join_negative_values(argv: Sequence[str], flags: Sequence[str] = VALUE_FLAGS
     return out
 
 
-def add_eval_arguments(p: argparse.ArgumentParser, seed_help: str = "PRNG seed (default 0)", seed_default=0) -> None:
+def parse_gamma(text: str, name: str = "gamma") -> float:
+    """One rotation in degrees from a string; raises ``ConfigError`` naming the value unless it
+    is a finite number."""
+    raw = str(text).strip()
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ConfigError(f"{name} must be a number of degrees, got {text!r}") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number of degrees, got {text!r}")
+    return value
+
+
+def parse_gammas(text: str, name: str = "gammas") -> np.ndarray:
+    """A comma-separated list of rotations in degrees (``"-90,0,45.5"``) as a float32 array
+    ``[G]``. Raises ``ConfigError`` naming the bad item for empty lists, empty items,
+    non-numbers and non-finite values."""
+    raw = str(text).strip()
+    if not raw:
+        raise ConfigError(f"{name} must be a comma-separated list of degrees, got {text!r}")
+    values = []
+    for item in raw.split(","):
+        if not item.strip():
+            raise ConfigError(f"{name} has an empty item in {text!r}")
+        try:
+            values.append(parse_gamma(item, name))
+        except ConfigError:
+            raise ConfigError(f"{name} must be finite numbers of degrees, got {item.strip()!r} in {text!r}") from None
+    return np.asarray(values, dtype=np.float32)
+
+
+def add_eval_arguments(
+    p: argparse.ArgumentParser, seed_help: str = "PRNG seed (default 0)", seed_default: int | None = 0
+) -> None:
     """``--gamma``, ``--no-noise``, ``--seed``, ``--sweep`` | ``--gammas``, ``--out``, ``--json``, ``--debug``."""
     p.add_argument("--gamma", default="0", metavar="DEG", help="control rotation in degrees (default 0)")
     p.add_argument("--no-noise", action="store_true", help="switch off process and observation noise")
@@ -79,11 +117,34 @@ def check_seed(seed) -> None:
 
 def eval_options(args) -> EvalOptions:
     """Validate the common flags (before any JAX work); ``ConfigError`` names the bad value."""
-    gamma = report_io.parse_gamma(args.gamma, "--gamma")
-    gammas = report_io.parse_gammas(args.gammas, "--gammas") if args.gammas is not None else None
+    gamma = parse_gamma(args.gamma, "--gamma")
+    gammas = parse_gammas(args.gammas, "--gammas") if args.gammas is not None else None
     check_seed(args.seed)
-    out_dir = report_io.ensure_out_dir(args.out) if args.out is not None else None
+    out_dir = ensure_out_dir(args.out) if args.out is not None else None
     return EvalOptions(gamma, gammas, bool(args.sweep), not args.no_noise, args.seed, out_dir, bool(args.json))
+
+
+# ------------------------------------------------------------------------------------------
+# JSON
+
+
+def to_floats(array) -> list:
+    """A (nested) list of Python floats from any array-like."""
+    return np.asarray(array, dtype=np.float64).tolist()
+
+
+def eval_result_to_json(result) -> dict:
+    """``{"J": mean, "J_per_target": [8 floats]}`` from a ``jaxtp.evaluate.EvalResult``."""
+    return {"J": float(np.asarray(result.J)), "J_per_target": to_floats(result.J_per_target)}
+
+
+def sweep_to_json(gammas, sweep: Mapping[str, Any]) -> list[dict]:
+    """``[{"gamma": g, "stationary": J, "moving": J}, ...]`` (mean J over targets)."""
+    mean = sweep_mean(dict(sweep))
+    return [
+        {"gamma": float(g), "stationary": float(s), "moving": float(m)}
+        for g, s, m in zip(np.asarray(gammas, np.float64), mean["stationary"], mean["moving"])
+    ]
 
 
 # ------------------------------------------------------------------------------------------
@@ -100,16 +161,16 @@ class Evaluation:
     sweep: dict | None = None
 
     def to_json(self) -> dict:
-        out = {
-            "stationary": report_io.eval_result_to_json(self.results["stationary"]),
-            "moving": report_io.eval_result_to_json(self.results["moving"]),
+        out: dict[str, Any] = {
+            "stationary": eval_result_to_json(self.results["stationary"]),
+            "moving": eval_result_to_json(self.results["moving"]),
         }
         if self.sweep is not None:
-            out["sweep"] = report_io.sweep_to_json(self.gammas, self.sweep)
+            out["sweep"] = sweep_to_json(self.gammas, self.sweep)
         return out
 
 
-def evaluate_controller(key, controller, ctrl_params, env_params, gammas=None) -> Evaluation:
+def evaluate_controller(key, controller: Controller, ctrl_params, env_params, gammas=None) -> Evaluation:
     """Run ``controller`` on the 8 stationary and 8 moving episodes at ``env_params`` (its
     rotation), and on every angle of ``gammas`` when given, all with ``key``."""
     import jax
@@ -155,10 +216,10 @@ def results_table(columns: Mapping[str, Evaluation], angles) -> list[str]:
         lines.append(row(str(i), f"{a:.0f}", [p[i] for p in per_target]))
     means = [float(ev.results[c].J) for ev in columns.values() for c in ("stationary", "moving")]
     lines.append(row("mean", "", means))
-    sweeps = [ev for ev in columns.values() if ev.sweep is not None]
+    sweeps = [(ev.gammas, ev.sweep) for ev in columns.values() if ev.sweep is not None]
     if sweeps:
-        gammas = np.asarray(sweeps[0].gammas, np.float64)
-        cols = [m for ev in sweeps for m in report_io.sweep_means(ev.sweep)]
+        gammas = np.asarray(sweeps[0][0], np.float64)
+        cols = [sweep_mean(sweep)[c] for _, sweep in sweeps for c in ("stationary", "moving")]
         lines += ["", f"{'gamma':>7}  " + "  ".join(f"{h:>{w}}" for h, w in zip(heads, widths))]
         for g, *vals in zip(gammas, *cols):
             lines.append(f"{g:>7g}  " + "  ".join(f"{v:>{w}.6f}" for v, w in zip(vals, widths)))
@@ -182,20 +243,23 @@ def write_outputs(out_dir: Path, evaluations: Mapping[str, Evaluation], angles, 
     ``<prefix>eval.csv`` and, with a sweep, ``<prefix>sweep.csv``, where the prefix is empty for
     the first and ``<label lowercased>_`` for the others; ``trajectories.png`` (one panel per
     evaluation and condition) and, with a sweep, ``sweep.png`` (every evaluation's curves)."""
+    from jaxtp.report.gamma_plot import plot_gamma_sweep
+    from jaxtp.report.trajectories import plot_trajectories
+
     written = []
     panels: dict[str, Any] = {}
     curves = {}
     for k, (label, ev) in enumerate(evaluations.items()):
         prefix = "" if k == 0 else f"{label.lower()}_"
-        written.append(report_io.write_eval_csv(out_dir / f"{prefix}eval.csv", ev.results, angles))
+        written.append(write_eval_csv(out_dir / f"{prefix}eval.csv", ev.results, angles))
         if ev.sweep is not None:
-            written.append(report_io.write_sweep_csv(out_dir / f"{prefix}sweep.csv", ev.gammas, ev.sweep))
-            curves[label] = report_io.sweep_means(ev.sweep)
+            written.append(write_sweep_csv(out_dir / f"{prefix}sweep.csv", ev.gammas, ev.sweep))
+            curves[label] = ev.sweep
         if len(evaluations) == 1:
             panels.update(ev.results)
         else:
             panels.update({f"{label} {c}": r for c, r in ev.results.items()})
-    written.insert(1, report_io.plot_trajectories(out_dir / "trajectories.png", panels, title=title))
+    written.insert(1, plot_trajectories(out_dir / "trajectories.png", panels, title=title))
     if curves:
-        written.append(report_io.plot_gamma_sweep(out_dir / "sweep.png", next(iter(evaluations.values())).gammas, curves))
+        written.append(plot_gamma_sweep(out_dir / "sweep.png", next(iter(evaluations.values())).gammas, curves))
     return written
