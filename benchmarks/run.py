@@ -20,19 +20,20 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
+import jax
+import jax.numpy as jnp
 
-from benchmarks import flops  # noqa: E402
-from jaxtp import memory as mem  # noqa: E402
-from jaxtp import train as tr  # noqa: E402
-from jaxtp.config import preset  # noqa: E402
-from jaxtp.envs import plane  # noqa: E402
-from jaxtp.evaluate import gamma_sweep, policy_controller, sweep_gammas  # noqa: E402
-from jaxtp.rollout import rollout  # noqa: E402
+from benchmarks import flops
+from jaxtp import memory as mem
+from jaxtp import train as tr
+from jaxtp.config import preset
+from jaxtp.envs import plane
+from jaxtp.evaluate import gamma_sweep, policy_controller, sweep_gammas
+from jaxtp.rollout import rollout
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,10 +42,10 @@ class RandomController:
 
     u_max: float = 1.0
 
-    def init_carry(self, params):
+    def init_carry(self, params: Any) -> Any:
         return ()
 
-    def act(self, params, carry, obs, target, key):
+    def act(self, params: Any, carry: Any, obs: jax.Array, target: jax.Array, key: jax.Array) -> tuple[jax.Array, Any]:
         return jax.random.uniform(key, (2,), minval=-self.u_max, maxval=self.u_max), carry
 
 
@@ -103,8 +104,10 @@ def batch_times(cfg, repeats: int, per_call: int) -> dict:
     state = filled_state(cfg)
     a2 = jax.jit(lambda s, k: tr.update_transition(cfg, s, k))
     a3 = jax.jit(lambda s, k: tr.update_policy(cfg, s, k))
-    out = {"alg2": timed(a2, state, jax.random.PRNGKey(2), repeats=repeats),
-           "alg3": timed(a3, state, jax.random.PRNGKey(3), repeats=repeats)}
+    out = {
+        "alg2": timed(a2, state, jax.random.PRNGKey(2), repeats=repeats),
+        "alg3": timed(a3, state, jax.random.PRNGKey(3), repeats=repeats),
+    }
     for t in out.values():
         t.update({k: t[k] / per_call for k in ("median", "min", "max")}, per_call=per_call)
     return out
@@ -127,8 +130,15 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__, "jaxlib": jax.lib.__version__ if hasattr(jax.lib, "__version__") else jax.__version__,
-            "device_kind": jax.devices()[0].device_kind, "devices": jax.device_count(), "python": platform.python_version()}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "jax": jax.__version__,
+        "jaxlib": getattr(jax.lib, "__version__", jax.__version__),
+        "device_kind": jax.devices()[0].device_kind,
+        "devices": jax.device_count(),
+        "python": platform.python_version(),
+    }
 
 
 def run(smoke: bool, repeats: int, per_call: int = 3) -> dict:
@@ -144,7 +154,8 @@ def run(smoke: bool, repeats: int, per_call: int = 3) -> dict:
     st = tr.init_train_state(paper, jax.random.PRNGKey(0))
     res["env_steps_per_s"] = env_throughput(paper, n_envs, RandomController(), (), repeats)["steps_per_s"]
     res["env_steps_per_s_with_policy"] = env_throughput(
-        paper, n_envs, policy_controller(paper, False), st.policy_params, repeats)["steps_per_s"]
+        paper, n_envs, policy_controller(paper, False), st.policy_params, repeats
+    )["steps_per_s"]
     detail = {}
     for dtype, dname in (("float32", ""), ("bfloat16", "_bf16")):
         for wname, base in (("", paper), ("_window50", w50)):
@@ -155,7 +166,11 @@ def run(smoke: bool, repeats: int, per_call: int = 3) -> dict:
                 res[f"{alg}_gflop{wname}"] = gflop / 1e9
                 res[f"{alg}_fraction_of_fp32_peak{name}"] = gflop / 1e9 / b[alg]["median"] / res["fp32_peak_gflops"]
     it_repeats = repeats if smoke else max(1, repeats // 3)
-    for cfg, name in ((paper, ""), (w50, "_window50"), (dataclasses.replace(w50, matmul_dtype="bfloat16"), "_window50_bf16")):
+    for cfg, name in (
+        (paper, ""),
+        (w50, "_window50"),
+        (dataclasses.replace(w50, matmul_dtype="bfloat16"), "_window50_bf16"),
+    ):
         it = iteration_time(cfg, it_repeats)
         res[f"iteration_s{name}"], detail[f"iteration{name}"] = it["median"], it
         res[f"paper_run_s_extrapolated{name}"] = it["median"] * paper.iterations
@@ -168,18 +183,41 @@ def run(smoke: bool, repeats: int, per_call: int = 3) -> dict:
     return res
 
 
-KEYS = ("env_steps_per_s", "env_steps_per_s_with_policy", "alg2_batch_s", "alg3_batch_s", "alg2_batch_s_window50",
-        "alg3_batch_s_window50", "iteration_s", "iteration_s_window50", "paper_run_s_extrapolated", "fp32_peak_gflops",
-        "bf16_peak_gflops", "alg2_fraction_of_fp32_peak", "alg3_fraction_of_fp32_peak", "compile_s", "peak_rss_mb",
-        "gamma_sweep_s")
-EXTRA_KEYS = ("alg2_batch_s_bf16", "alg3_batch_s_bf16", "alg2_fraction_of_fp32_peak_bf16",
-              "alg3_fraction_of_fp32_peak_bf16", "alg2_batch_s_window50_bf16", "alg3_batch_s_window50_bf16",
-              "alg2_fraction_of_fp32_peak_window50", "alg3_fraction_of_fp32_peak_window50",
-              "iteration_s_window50_bf16", "paper_run_s_extrapolated_window50", "paper_run_s_extrapolated_window50_bf16")
+KEYS = (
+    "env_steps_per_s",
+    "env_steps_per_s_with_policy",
+    "alg2_batch_s",
+    "alg3_batch_s",
+    "alg2_batch_s_window50",
+    "alg3_batch_s_window50",
+    "iteration_s",
+    "iteration_s_window50",
+    "paper_run_s_extrapolated",
+    "fp32_peak_gflops",
+    "bf16_peak_gflops",
+    "alg2_fraction_of_fp32_peak",
+    "alg3_fraction_of_fp32_peak",
+    "compile_s",
+    "peak_rss_mb",
+    "gamma_sweep_s",
+)
+EXTRA_KEYS = (
+    "alg2_batch_s_bf16",
+    "alg3_batch_s_bf16",
+    "alg2_fraction_of_fp32_peak_bf16",
+    "alg3_fraction_of_fp32_peak_bf16",
+    "alg2_batch_s_window50_bf16",
+    "alg3_batch_s_window50_bf16",
+    "alg2_fraction_of_fp32_peak_window50",
+    "alg3_fraction_of_fp32_peak_window50",
+    "iteration_s_window50_bf16",
+    "paper_run_s_extrapolated_window50",
+    "paper_run_s_extrapolated_window50_bf16",
+)
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--smoke", action="store_true", help="tiny shapes, one repeat: checks the harness, not speed")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per figure (default 5; smoke 1)")
     p.add_argument("--batches-per-call", type=int, default=3, help="Algorithm 2/3 batches per timed call")

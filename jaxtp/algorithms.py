@@ -6,6 +6,8 @@ Arrays are time-major inside the scans: ``[time, batch, ...]``. Episodes come fr
 
 from __future__ import annotations
 
+from typing import cast
+
 import jax
 import jax.numpy as jnp
 
@@ -31,7 +33,7 @@ def _tm(x):
     return jnp.swapaxes(x, 0, 1)
 
 
-def teacher_forced(model: TransitionModel, params, ys, us, h0=None):
+def teacher_forced(model: TransitionModel, params, ys, us, h0=None) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Teacher-forced pass over a sequence (carry reset at its start unless ``h0`` is given).
 
     ``ys [L, B, 4]``, ``us [L, B, 2]`` (time-major) -> ``(h_last [B, H], mu [L, B, 4],
@@ -42,10 +44,10 @@ def teacher_forced(model: TransitionModel, params, ys, us, h0=None):
         h0 = model.initialize_carry(ys.shape[1:2])
     hs = gru_scan(params["cell"], h0, jnp.concatenate([ys, us], -1), model.dtype)
     mu, logvar = model.apply({"params": params}, hs, method=TransitionModel.head)
-    return hs[-1], mu, logvar
+    return hs[-1], cast(jax.Array, mu), cast(jax.Array, logvar)  # (Flax types apply() loosely)
 
 
-def warm_up(model: TransitionModel, params, ys, us):
+def warm_up(model: TransitionModel, params, ys, us) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Teacher-forced warm-up that only needs the last prediction: ``(h_last [B, H],
     mu [B, 4], logvar [B, 4])`` predicting ``y[L] - y[L-1]`` (heads applied once, not per step)."""
     v = {"params": params}
@@ -55,7 +57,7 @@ def warm_up(model: TransitionModel, params, ys, us):
 
     h_last, _ = jax.lax.scan(advance, model.initialize_carry(ys.shape[1:2]), (ys, us))
     mu, logvar = model.apply(v, h_last, method=TransitionModel.head)
-    return h_last, mu, logvar
+    return cast(jax.Array, h_last), cast(jax.Array, mu), cast(jax.Array, logvar)  # (Flax types apply() loosely)
 
 
 def windows(episodes: Episodes, starts, length: int) -> Episodes:
@@ -63,7 +65,10 @@ def windows(episodes: Episodes, starts, length: int) -> Episodes:
     with ``obs``/``target`` of ``length + 1`` steps and ``action`` of ``length``."""
     B, R = starts.shape
     idx = starts[..., None] + jnp.arange(length + 1)  # [B, R, L+1]
-    take = lambda a, i: jax.vmap(lambda ep, ii: ep[ii])(a, i).reshape((B * R,) + i.shape[2:] + a.shape[2:])  # noqa: E731
+
+    def take(a, i):
+        return jax.vmap(lambda ep, ii: ep[ii])(a, i).reshape((B * R,) + i.shape[2:] + a.shape[2:])
+
     return Episodes(
         obs=take(episodes.obs, idx), target=take(episodes.target, idx), action=take(episodes.action, idx[..., :-1])
     )

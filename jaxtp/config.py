@@ -103,9 +103,20 @@ class TrainConfig:
 
 
 _POSITIVE_INTS = (
-    "episode_steps", "episodes_per_iteration", "iterations", "memory_size", "transition_hidden",
-    "transition_batches", "transition_batch_size", "policy_hidden", "policy_batches",
-    "policy_batch_size", "warmup_steps", "unroll_steps", "ar_horizon", "max_bad_updates",
+    "episode_steps",
+    "episodes_per_iteration",
+    "iterations",
+    "memory_size",
+    "transition_hidden",
+    "transition_batches",
+    "transition_batch_size",
+    "policy_hidden",
+    "policy_batches",
+    "policy_batch_size",
+    "warmup_steps",
+    "unroll_steps",
+    "ar_horizon",
+    "max_bad_updates",
 )
 _POSITIVE_FLOATS = ("delta_scale", "dt", "kappa", "x_max", "v_max", "u_max", "transition_lr", "policy_lr", "nll_eps")
 _NON_NEGATIVE_FLOATS = ("process_noise", "obs_noise", "grad_clip")
@@ -125,9 +136,11 @@ def validate(cfg: TrainConfig) -> None:
         v = getattr(cfg, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             bad(name, "a non-negative integer")
-    for name, must, ok in [(n, "positive", lambda x: x > 0) for n in _POSITIVE_FLOATS] + [
-        (n, "non-negative", lambda x: x >= 0) for n in _NON_NEGATIVE_FLOATS
-    ] + [("rotation_deg", "finite", lambda x: True), ("mixed_moving_fraction", "in [0, 1]", lambda x: 0 <= x <= 1)]:
+    for name, must, ok in (
+        [(n, "positive", lambda x: x > 0) for n in _POSITIVE_FLOATS]
+        + [(n, "non-negative", lambda x: x >= 0) for n in _NON_NEGATIVE_FLOATS]
+        + [("rotation_deg", "finite", lambda x: True), ("mixed_moving_fraction", "in [0, 1]", lambda x: 0 <= x <= 1)]
+    ):
         v = getattr(cfg, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
             bad(name, f"a finite number, {must}")

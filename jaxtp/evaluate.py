@@ -35,10 +35,9 @@ if TYPE_CHECKING:
 N_TARGETS = 8
 
 
-@struct.dataclass
-class EvalResult:
-    J: chex.Array  # [] mean over targets
-    J_per_target: chex.Array  # [8]
+class EvalResult(struct.PyTreeNode):
+    J: jax.Array  # [] mean over targets
+    J_per_target: jax.Array  # [8]
     traj: Trajectory  # leading axis [8]
 
 

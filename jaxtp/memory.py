@@ -13,18 +13,16 @@ import jax.numpy as jnp
 from flax import struct
 
 
-@struct.dataclass
-class Episodes:
-    obs: chex.Array  # [N, T+1, 4]
-    target: chex.Array  # [N, T+1, 4]
-    action: chex.Array  # [N, T, 2]
+class Episodes(struct.PyTreeNode):
+    obs: jax.Array  # [N, T+1, 4]
+    target: jax.Array  # [N, T+1, 4]
+    action: jax.Array  # [N, T, 2]
 
 
-@struct.dataclass
-class Memory:
+class Memory(struct.PyTreeNode):
     data: Episodes  # leading axis M
-    size: chex.Array  # [] int32, number of stored episodes
-    ptr: chex.Array  # [] int32, next slot to write
+    size: jax.Array  # [] int32, number of stored episodes
+    ptr: jax.Array  # [] int32, next slot to write
 
     @property
     def capacity(self) -> int:
@@ -33,7 +31,10 @@ class Memory:
 
 def init_memory(capacity: int, episode_steps: int) -> Memory:
     T = episode_steps
-    zeros = lambda *s: jnp.zeros(s, jnp.float32)  # noqa: E731
+
+    def zeros(*s):
+        return jnp.zeros(s, jnp.float32)
+
     data = Episodes(obs=zeros(capacity, T + 1, 4), target=zeros(capacity, T + 1, 4), action=zeros(capacity, T, 2))
     return Memory(data=data, size=jnp.zeros((), jnp.int32), ptr=jnp.zeros((), jnp.int32))
 
@@ -44,7 +45,9 @@ def add(memory: Memory, episodes: Episodes) -> Memory:
     for name in ("obs", "target", "action"):
         new, buf = getattr(episodes, name), getattr(memory.data, name)
         if new.shape[1:] != buf.shape[1:]:
-            raise ValueError(f"episodes.{name} must have shape [E, {', '.join(map(str, buf.shape[1:]))}], got {new.shape}")
+            raise ValueError(
+                f"episodes.{name} must have shape [E, {', '.join(map(str, buf.shape[1:]))}], got {new.shape}"
+            )
     if E > M:
         raise ValueError(f"cannot add {E} episodes to a memory of capacity {M}")
     idx = (memory.ptr + jnp.arange(E)) % M

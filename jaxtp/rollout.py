@@ -13,8 +13,7 @@ from jaxtp.controller import Controller
 from jaxtp.envs import plane
 
 
-@struct.dataclass
-class Trajectory:
+class Trajectory(struct.PyTreeNode):
     """One episode (leading batch axes when vmapped). ``T = params.episode_steps``.
 
     ``obs[t]``, ``target[t]`` are seen at step ``t`` (``t = 0..T``); ``action[t]`` is taken
@@ -22,13 +21,13 @@ class Trajectory:
     ``|pos[t+1] - target_pos[t+1]|``, the summands of J.
     """
 
-    obs: chex.Array  # [T+1, 4]
-    target: chex.Array  # [T+1, 4]
-    action: chex.Array  # [T, 2]
-    pos: chex.Array  # [T+1, 2]
-    vel: chex.Array  # [T+1, 2]
-    acc: chex.Array  # [T+1, 2]
-    distance: chex.Array  # [T]
+    obs: jax.Array  # [T+1, 4]
+    target: jax.Array  # [T+1, 4]
+    action: jax.Array  # [T, 2]
+    pos: jax.Array  # [T+1, 2]
+    vel: jax.Array  # [T+1, 2]
+    acc: jax.Array  # [T+1, 2]
+    distance: jax.Array  # [T]
 
 
 def rollout(

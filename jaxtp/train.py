@@ -36,15 +36,14 @@ from jaxtp.sharding import constrain_batch, place_seeds
 LossHook = Callable[[str, jax.Array, jax.Array], jax.Array]  # (model, loss, iteration) -> loss
 
 
-@struct.dataclass
-class TrainState:
+class TrainState(struct.PyTreeNode):
     transition_params: chex.ArrayTree
     policy_params: chex.ArrayTree
     transition_opt: optax.OptState
     policy_opt: optax.OptState
     memory: mem.Memory
     key: chex.PRNGKey  # the run's root key; iteration i uses fold_in(key, i)
-    iteration: chex.Array  # [] int32, iterations completed
+    iteration: jax.Array  # [] int32, iterations completed
 
 
 def optimizer(lr: float, cfg: TrainConfig) -> optax.GradientTransformation:
@@ -184,9 +183,7 @@ def optimizer_health(opt_state) -> dict:
     return {"notfinite_count": opt_state.notfinite_count, "total_notfinite": opt_state.total_notfinite}
 
 
-def train_iteration(
-    cfg: TrainConfig, state: TrainState, loss_hook: LossHook | None = None
-) -> tuple[TrainState, dict]:
+def train_iteration(cfg: TrainConfig, state: TrainState, loss_hook: LossHook | None = None) -> tuple[TrainState, dict]:
     """One iteration of Algorithm 1. Returns the new state and a dict of scalar metrics."""
     k = jax.random.fold_in(state.key, state.iteration)
     k_play, k_trans, k_pol = jax.random.split(k, 3)

@@ -69,7 +69,7 @@ def check_params_concrete(params) -> None:
 def check_shape(name: str, array, shape: tuple) -> None:
     """Raise ``ValueError`` unless ``array``'s trailing dims equal ``shape``."""
     got = tuple(np.shape(array))
-    if got[len(got) - len(shape):] != tuple(shape) or len(got) < len(shape):
+    if got[len(got) - len(shape) :] != tuple(shape) or len(got) < len(shape):
         raise ValueError(f"{name} must have trailing shape {shape}, got {got}")
 
 

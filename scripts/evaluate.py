@@ -30,16 +30,21 @@ from typing import Sequence
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli import eval as eval_cli  # noqa: E402
-from jaxtp.cli.common import ArgumentParser, run_main  # noqa: E402
-from jaxtp.validation import ConfigError  # noqa: E402
+from jaxtp.cli import eval as eval_cli
+from jaxtp.cli.common import ArgumentParser, run_main
+from jaxtp.validation import ConfigError
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="evaluate.py", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="evaluate.py", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--run", required=True, metavar="DIR", help="a training run directory (scripts/train.py --out)")
-    p.add_argument("--seed-index", type=int, default=0, metavar="I",
-                   help="which seed of a multi-seed run (0 .. seeds-1; default 0)")
+    p.add_argument(
+        "--seed-index",
+        type=int,
+        default=0,
+        metavar="I",
+        help="which seed of a multi-seed run (0 .. seeds-1; default 0)",
+    )
     eval_cli.add_eval_arguments(
         p, seed_help="PRNG seed of the evaluation noise (default: the run's own evaluation key)", seed_default=None
     )
@@ -94,7 +99,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         key, policy_controller(cfg, deterministic=True), state.policy_params, env_params, gammas
     )
     K64 = lqr_gain(cfg.kappa)
-    lqr = eval_cli.evaluate_controller(key, LQRController(cfg.u_max), LQRController.params(cfg.kappa), env_params, gammas)
+    lqr = eval_cli.evaluate_controller(
+        key, LQRController(cfg.u_max), LQRController.params(cfg.kappa), env_params, gammas
+    )
     angles = eval_cli.eval_angles()
     evaluations = {"policy": policy, "LQR": lqr}
 

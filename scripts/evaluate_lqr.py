@@ -23,12 +23,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli import eval as eval_cli  # noqa: E402
-from jaxtp.cli.common import ArgumentParser, run_main  # noqa: E402
+from jaxtp.cli import eval as eval_cli
+from jaxtp.cli.common import ArgumentParser, run_main
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="evaluate_lqr.py", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="evaluate_lqr.py", description=(__doc__ or "").split("\n\n")[0])
     eval_cli.add_eval_arguments(p)
     return p
 
@@ -60,6 +60,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     K64 = lqr_gain(env_params.kappa)
     controller = LQRController(u_max=env_params.u_max)
     K = LQRController.params(env_params.kappa)
+    assert opts.seed is not None  # --seed defaults to 0 here
     evaluation = eval_cli.evaluate_controller(jax.random.PRNGKey(opts.seed), controller, K, env_params, gammas)
     angles = eval_cli.eval_angles()
 

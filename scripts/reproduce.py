@@ -22,20 +22,26 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main  # noqa: E402
-from jaxtp.config import PRESETS, TrainConfig, parse_overrides, preset  # noqa: E402
-from jaxtp.validation import ConfigError  # noqa: E402
+from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main
+from jaxtp.config import PRESETS, TrainConfig, parse_overrides, preset
+from jaxtp.validation import ConfigError
 
 # Cheaper report settings for the test preset (the open-loop lower bound is the costly part).
 REPORT_SETTINGS = {"tiny": dict(open_loop_steps=100)}
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="reproduce.py", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="reproduce.py", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default paper)")
     p.add_argument("--out", type=Path, default=None, help="report directory (default results/<preset>, or --from DIR)")
-    p.add_argument("--from", dest="from_dir", type=Path, default=None, metavar="DIR",
-                   help="reuse the runs in DIR (DIR/runs/stationary and DIR/runs/moving); no training")
+    p.add_argument(
+        "--from",
+        dest="from_dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="reuse the runs in DIR (DIR/runs/stationary and DIR/runs/moving); no training",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress lines while training")
     # Hidden knobs for tests and experiments.
     p.add_argument("--override", action="append", default=[], metavar="FIELD=VALUE", help=argparse.SUPPRESS)
@@ -97,8 +103,11 @@ def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
         if done == early:
             _snapshot(run_dir, early)
         else:
-            print(f"warning: {run_dir} is past iteration {early} without a snapshot; the report uses its "
-                  "earliest kept checkpoint as 'early'", file=sys.stderr)
+            print(
+                f"warning: {run_dir} is past iteration {early} without a snapshot; the report uses its "
+                "earliest kept checkpoint as 'early'",
+                file=sys.stderr,
+            )
     print(f"training {run_dir} to iteration {cfg.iterations}", file=sys.stderr)
     train(exists)
 

@@ -23,12 +23,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main  # noqa: E402
-from jaxtp.config import PRESETS, TARGET_MODES, TrainConfig, field_parsers, parse_overrides, preset  # noqa: E402
+from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main
+from jaxtp.config import PRESETS, TARGET_MODES, TrainConfig, field_parsers, parse_overrides, preset
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="train.py", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="train.py", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--preset", default="paper", help=f"one of {', '.join(PRESETS)} (default paper)")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<preset>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
@@ -38,14 +38,17 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=1, help="iterations between checkpoints")
     progress = p.add_mutually_exclusive_group()
     progress.add_argument("--no-progress", action="store_true", help="no progress line")
-    progress.add_argument("--json-progress", action="store_true",
-                          help="each iteration's metrics as one JSON object per line on stderr, not the progress line")
+    progress.add_argument(
+        "--json-progress",
+        action="store_true",
+        help="each iteration's metrics as one JSON object per line on stderr, not the progress line",
+    )
     p.add_argument("--json", action="store_true", help="print final.json on stdout")
     add_debug_flag(p)
     fields = p.add_argument_group("config fields (default: the preset's value)")
     for name, parse in field_parsers().items():
-        extra = {"choices": TARGET_MODES} if name == "targets" else {}
-        fields.add_argument("--" + name.replace("_", "-"), dest=name, type=parse, default=None, **extra)
+        choices = TARGET_MODES if name == "targets" else None
+        fields.add_argument("--" + name.replace("_", "-"), dest=name, type=parse, default=None, choices=choices)
     return p
 
 
@@ -72,8 +75,15 @@ def main(argv=None) -> int:
         cfg, n_seeds = config_from_args(args), args.seeds
     progress = None if args.no_progress else JsonLines() if args.json_progress else Progress(cfg.iterations)
     try:
-        final = run_training(cfg, out, n_seeds=n_seeds, resume=args.resume, keep=args.keep,
-                             checkpoint_every=args.checkpoint_every, progress_fn=progress)
+        final = run_training(
+            cfg,
+            out,
+            n_seeds=n_seeds,
+            resume=args.resume,
+            keep=args.keep,
+            checkpoint_every=args.checkpoint_every,
+            progress_fn=progress,
+        )
     except TrainingStopped as exc:
         print(f"stopped: {exc}", file=sys.stderr)
         return exc.exit_code

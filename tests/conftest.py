@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -25,10 +26,10 @@ VRESET = jax.jit(jax.vmap(plane.reset, in_axes=(0, None)))  # (keys [N], params)
 class OpenLoop:
     """A test controller playing a fixed action sequence ``params [T, 2]`` (carry = step)."""
 
-    def init_carry(self, params):
+    def init_carry(self, params: Any) -> Any:
         return jnp.zeros((), jnp.int32)
 
-    def act(self, params, carry, obs, target, key):
+    def act(self, params: Any, carry: Any, obs: jax.Array, target: jax.Array, key: jax.Array) -> tuple[jax.Array, Any]:
         return params[carry], carry + 1
 
 
@@ -94,6 +95,7 @@ def load_script(path):
     """Import a script under ``scripts/`` as a module (its ``main`` can run in-process)."""
     path = Path(path)
     spec = importlib.util.spec_from_file_location(f"script_{path.stem}", path)
+    assert spec is not None and spec.loader is not None, path
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -26,8 +26,9 @@ B = 3
 IMAGINED_GRAD = jax.jit(jax.value_and_grad(alg.imagined_loss), static_argnums=2)
 
 
-def IMAGINED(*args):  # noqa: N802  (the loss alone, from the same compiled program)
+def IMAGINED(*args):  # the loss alone, from the same compiled program
     return IMAGINED_GRAD(*args)[0]
+
 
 TRANSITION_LOSS = jax.jit(alg.transition_loss, static_argnums=1)
 AR_MSE = jax.jit(alg.autoregressive_mse, static_argnums=(1, 3, 4))
@@ -40,8 +41,11 @@ def norm(tree) -> float:
 def random_episodes(key, n=B, T=CFG.episode_steps) -> Episodes:
     k1, k2, k3 = jax.random.split(key, 3)
     obs = jnp.cumsum(0.02 * jax.random.normal(k1, (n, T + 1, 4)), axis=1)
-    return Episodes(obs=obs, target=jax.random.uniform(k2, (n, T + 1, 4), minval=-0.7, maxval=0.7),
-                    action=jax.random.uniform(k3, (n, T, 2), minval=-1, maxval=1))
+    return Episodes(
+        obs=obs,
+        target=jax.random.uniform(k2, (n, T + 1, 4), minval=-0.7, maxval=0.7),
+        action=jax.random.uniform(k3, (n, T, 2), minval=-1, maxval=1),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -120,8 +124,8 @@ def test_teacher_forced_equals_step_by_step(state, eps):
     v = {"params": state.transition_params}
     for t in (0, 1, 2):
         h, (mu_t, lv_t) = model.apply(v, h, ys[t], us[t])
-        np.testing.assert_allclose(mu[t], mu_t, atol=1e-6)
-        np.testing.assert_allclose(logvar[t], lv_t, atol=1e-5)
+        np.testing.assert_allclose(mu[t], np.asarray(mu_t), atol=1e-6)
+        np.testing.assert_allclose(logvar[t], np.asarray(lv_t), atol=1e-5)
     # warm_up gives the teacher-forced pass's last state and prediction
     hw, muw, lvw = alg.warm_up(model, state.transition_params, ys[:10], us[:10])
     _, mu10, lv10 = alg.teacher_forced(model, state.transition_params, ys[:10], us[:10])

@@ -87,7 +87,9 @@ def test_resume_with_a_broken_config_json(train_main, capsys, saved_run):
 def test_out_is_a_file(train_main, capsys, tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
-    assert f"--out {f} exists and is not a directory" in fails(train_main, capsys, ["--preset", "tiny", "--out", str(f)])
+    assert f"--out {f} exists and is not a directory" in fails(
+        train_main, capsys, ["--preset", "tiny", "--out", str(f)]
+    )
 
 
 def test_existing_run_without_resume(train_main, capsys, saved_run):
@@ -107,8 +109,9 @@ def test_resume_with_other_seeds(train_main, capsys, saved_run):
 
 def test_checkpoint_written_by_another_config_names_the_field(train_main, capsys, saved_run):
     other = preset("tiny", transition_hidden=16)
-    ckpt.save(saved_run / "checkpoints", 1, {"x": np.zeros(1, np.float32)}, [],
-              info={"config": other.to_dict(), "seeds": 1})
+    ckpt.save(
+        saved_run / "checkpoints", 1, {"x": np.zeros(1, np.float32)}, [], info={"config": other.to_dict(), "seeds": 1}
+    )
     line = fails(train_main, capsys, ["--out", str(saved_run), "--resume"])
     assert "cannot resume: config field transition_hidden is 32 here but 16 in checkpoint iteration 1" in line
 
@@ -154,8 +157,13 @@ def test_debug_shows_the_traceback(train_main, capsys):
 
 
 def test_script_status_and_single_line_in_a_subprocess(tmp_path):
-    res = subprocess.run([sys.executable, "scripts/train.py", "--preset", "tiny", "--out", str(tmp_path / "r"),
-                          "--transition-lr", "-1"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "scripts/train.py", "--preset", "tiny", "--out", str(tmp_path / "r"), "--transition-lr", "-1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2
     expected = "error: config field transition_lr must be a finite number, positive, got -1.0"
     assert res.stderr.strip().splitlines() == [expected]

@@ -15,9 +15,21 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.run import EXTRA_KEYS, KEYS  # noqa: E402
 
 REQUIRED = (
-    "env_steps_per_s", "env_steps_per_s_with_policy", "alg2_batch_s", "alg3_batch_s", "alg2_batch_s_window50",
-    "alg3_batch_s_window50", "iteration_s", "iteration_s_window50", "paper_run_s_extrapolated", "fp32_peak_gflops",
-    "bf16_peak_gflops", "alg2_fraction_of_fp32_peak", "alg3_fraction_of_fp32_peak", "compile_s", "peak_rss_mb",
+    "env_steps_per_s",
+    "env_steps_per_s_with_policy",
+    "alg2_batch_s",
+    "alg3_batch_s",
+    "alg2_batch_s_window50",
+    "alg3_batch_s_window50",
+    "iteration_s",
+    "iteration_s_window50",
+    "paper_run_s_extrapolated",
+    "fp32_peak_gflops",
+    "bf16_peak_gflops",
+    "alg2_fraction_of_fp32_peak",
+    "alg3_fraction_of_fp32_peak",
+    "compile_s",
+    "peak_rss_mb",
     "gamma_sweep_s",
 )
 
@@ -29,8 +41,13 @@ def test_bench_table_covers_every_required_figure():
 @pytest.mark.slow
 def test_bench_smoke_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
-    proc = subprocess.run([sys.executable, "benchmarks/run.py", "--smoke", "--out", str(out)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "benchmarks/run.py", "--smoke", "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     res = json.loads(out.read_text())
     for key in REQUIRED + EXTRA_KEYS:

@@ -78,7 +78,9 @@ def test_step_vmapped_over_params(nf_params):
     batched = nf_params.replace(rotation_deg=gammas)
     axes = jax.tree.map(lambda _: None, nf_params).replace(rotation_deg=0)
     state = _state()
-    obs, nxt, dist = jax.jit(jax.vmap(plane.step, in_axes=(None, None, None, axes)))(KEY, state, jnp.array([1.0, 0.0]), batched)
+    obs, nxt, dist = jax.jit(jax.vmap(plane.step, in_axes=(None, None, None, axes)))(
+        KEY, state, jnp.array([1.0, 0.0]), batched
+    )
     chex.assert_shape(obs, (4, 4))
     chex.assert_shape(dist, (4,))
     _assert_state_shapes(nxt, (4,))
@@ -111,8 +113,11 @@ def test_observe_and_target_vector_shapes(params):
     np.testing.assert_allclose(tv, [0.5, 0.5, 0.0, 0.0], atol=1e-7)
 
     states = plane.EnvState(
-        pos=jnp.zeros((N, 2)), vel=jnp.zeros((N, 2)), acc=jnp.zeros((N, 2)),
-        target=tg.eval_targets(True, N), time=jnp.arange(N, dtype=jnp.int32),
+        pos=jnp.zeros((N, 2)),
+        vel=jnp.zeros((N, 2)),
+        acc=jnp.zeros((N, 2)),
+        target=tg.eval_targets(True, N),
+        time=jnp.arange(N, dtype=jnp.int32),
     )
     obs_b = jax.jit(jax.vmap(plane.observe, in_axes=(0, 0, None)))(jax.random.split(KEY, N), states, params)
     chex.assert_shape(obs_b, (N, 4))
@@ -124,7 +129,7 @@ def test_observe_and_target_vector_shapes(params):
 
 def test_observe_without_noise_is_position_and_velocity(nf_params):
     state = _state(pos=(0.1, -0.2), vel=(0.3, -0.4), acc=(1.0, 2.0))
-    np.testing.assert_array_equal(plane.observe(KEY, state, nf_params), np.float32([0.1, -0.2, 0.3, -0.4]))
+    np.testing.assert_array_equal(plane.observe(KEY, state, nf_params), np.asarray([0.1, -0.2, 0.3, -0.4], np.float32))
 
 
 def test_rotation_matrix_and_rotate_control_shapes():

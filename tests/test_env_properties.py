@@ -19,16 +19,19 @@ X_MAX, V_MAX, A_MAX = float(PARAMS.x_max), float(PARAMS.v_max), float(PARAMS.a_m
 
 SETTINGS = settings(max_examples=50, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 
-f32 = dict(allow_nan=False, allow_infinity=False, width=32)
+
+def f32(lo: float | None = None, hi: float | None = None):
+    """Finite float32 numbers in ``[lo, hi]`` (unbounded when None)."""
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False, width=32)
 
 
 def _pair(bound):
-    return st.tuples(st.floats(-bound, bound, **f32), st.floats(-bound, bound, **f32))
+    return st.tuples(f32(-bound, bound), f32(-bound, bound))
 
 
-actions = st.tuples(st.floats(**f32), st.floats(**f32))  # any finite float32, up to +-3.4e38
-gammas = st.one_of(st.floats(-720.0, 720.0, **f32), st.floats(**f32))
-targets = st.tuples(st.floats(-1, 1, **f32), st.floats(-1, 1, **f32), st.floats(0.125, 0.875, **f32), st.floats(-5, 5, **f32))
+actions = st.tuples(f32(), f32())  # any finite float32, up to +-3.4e38
+gammas = st.one_of(f32(-720.0, 720.0), f32())
+targets = st.tuples(f32(-1, 1), f32(-1, 1), f32(0.125, 0.875), f32(-5, 5))
 
 
 def _state(pos, vel, acc, target, time):
@@ -56,8 +59,15 @@ def _check_next(state, nxt, obs, dist):
 
 @SETTINGS
 @given(
-    pos=_pair(X_MAX), vel=_pair(V_MAX), acc=_pair(A_MAX), action=actions, gamma=gammas,
-    noise=st.booleans(), seed=st.integers(0, 2**31 - 1), target=targets, time=st.integers(0, 10_000),
+    pos=_pair(X_MAX),
+    vel=_pair(V_MAX),
+    acc=_pair(A_MAX),
+    action=actions,
+    gamma=gammas,
+    noise=st.booleans(),
+    seed=st.integers(0, 2**31 - 1),
+    target=targets,
+    time=st.integers(0, 10_000),
 )
 def test_step_stays_finite_and_in_bounds(pos, vel, acc, action, gamma, noise, seed, target, time):
     params = PARAMS.replace(rotation_deg=gamma)
@@ -70,8 +80,13 @@ def test_step_stays_finite_and_in_bounds(pos, vel, acc, action, gamma, noise, se
 
 @SETTINGS
 @given(
-    pos=_pair(X_MAX), vel=_pair(V_MAX), acc=_pair(A_MAX), action=actions, gamma=gammas,
-    big_noise=st.floats(0.0, 10.0, **f32), seed=st.integers(0, 2**31 - 1),
+    pos=_pair(X_MAX),
+    vel=_pair(V_MAX),
+    acc=_pair(A_MAX),
+    action=actions,
+    gamma=gammas,
+    big_noise=f32(0.0, 10.0),
+    seed=st.integers(0, 2**31 - 1),
 )
 def test_step_in_bounds_even_with_large_noise(pos, vel, acc, action, gamma, big_noise, seed):
     """Clipping after the noise: even a noise std of 10 cannot leave the bounds."""
@@ -82,7 +97,7 @@ def test_step_in_bounds_even_with_large_noise(pos, vel, acc, action, gamma, big_
 
 
 @SETTINGS
-@given(action=actions, gamma=st.floats(-720.0, 720.0, **f32))
+@given(action=actions, gamma=f32(-720.0, 720.0))
 def test_acceleration_is_kappa_times_clipped_rotated_action(action, gamma):
     """Noise-free from rest: acc = clip(kappa * clip(u) @ R(gamma), -a_max, a_max)."""
     params = PARAMS.noise_free().replace(rotation_deg=gamma)

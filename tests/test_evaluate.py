@@ -58,11 +58,15 @@ def test_rollout_is_consistent_with_the_environment(lqr, nf_params, jit_rollout)
     controller, K = lqr
     state = plane.init_state(jnp.zeros(2), tg.circular(0.7, 1.0, 0.5))
     traj = jax.device_get(jit_rollout(KEY, controller, K, nf_params, state))
-    expected_actions = jax.vmap(controller.act, in_axes=(None, None, 0, 0, None))(K, (), traj.obs[:-1], traj.target[:-1], KEY)[0]
+    expected_actions = jax.vmap(controller.act, in_axes=(None, None, 0, 0, None))(
+        K, (), traj.obs[:-1], traj.target[:-1], KEY
+    )[0]
     np.testing.assert_allclose(traj.action, expected_actions, rtol=1e-5, atol=1e-6)
     targets = jax.vmap(tg.target_at, in_axes=(None, 0, None))(state.target, jnp.arange(T + 1), nf_params.dt)
     np.testing.assert_allclose(traj.target, targets, rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(traj.distance, np.linalg.norm(traj.pos[1:] - traj.target[1:, :2], axis=-1), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(
+        traj.distance, np.linalg.norm(traj.pos[1:] - traj.target[1:, :2], axis=-1), rtol=1e-5, atol=1e-7
+    )
     np.testing.assert_allclose(traj.obs, np.concatenate([traj.pos, traj.vel], -1), atol=1e-7)  # no noise
     assert np.all(traj.pos[0] == 0) and np.all(traj.vel[0] == 0)
     s = state
@@ -93,7 +97,11 @@ def test_eval_states_at_origin_at_rest():
         chex.assert_shape(s.time, (8,))
         chex.assert_type(s.time, jnp.int32)
         assert np.all(np.asarray(s.pos) == 0) and np.all(np.asarray(s.vel) == 0) and np.all(np.asarray(s.acc) == 0)
-        np.testing.assert_allclose(np.linalg.norm(jax.vmap(plane.target_vector, in_axes=(0, None))(s, plane.EnvParams())[:, :2], axis=-1), 0.7, rtol=1e-6)
+        np.testing.assert_allclose(
+            np.linalg.norm(jax.vmap(plane.target_vector, in_axes=(0, None))(s, plane.EnvParams())[:, :2], axis=-1),
+            0.7,
+            rtol=1e-6,
+        )
         assert bool(np.all(np.asarray(s.target.omega) < 0)) == moving
 
 

@@ -53,7 +53,7 @@ def _assert_png(path, min_size=(200, 200)):
 
 def test_parse_gamma_and_gammas():
     assert eval_cli.parse_gamma(" -90.5 ") == -90.5
-    np.testing.assert_array_equal(eval_cli.parse_gammas("-90, 0,45.5"), np.float32([-90, 0, 45.5]))
+    np.testing.assert_array_equal(eval_cli.parse_gammas("-90, 0,45.5"), np.asarray([-90, 0, 45.5], np.float32))
     assert eval_cli.parse_gammas("15").dtype == np.float32
     for bad in ("nan", "inf", "-inf", "abc", "", "1e400"):
         with pytest.raises(ConfigError, match="gamma"):
@@ -199,7 +199,9 @@ def test_script_out_path_that_is_a_file_exits_2(script, capsys, tmp_path):
 
 
 def _run(*args, timeout=120):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
 
 
 def test_subprocess_json_is_exactly_one_object():
@@ -215,7 +217,12 @@ def test_subprocess_json_is_exactly_one_object():
 
 @pytest.mark.parametrize(
     "args, shown",
-    [(["--gamma", "nan"], "nan"), (["--gammas", "1,abc"], "abc"), (["--unknown-flag"], "--unknown-flag"), (["--out", "FILE"], "FILE")],
+    [
+        (["--gamma", "nan"], "nan"),
+        (["--gammas", "1,abc"], "abc"),
+        (["--unknown-flag"], "--unknown-flag"),
+        (["--out", "FILE"], "FILE"),
+    ],
 )
 def test_subprocess_bad_input_exit_2_without_traceback(tmp_path, args, shown):
     if "FILE" in args:

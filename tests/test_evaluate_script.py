@@ -94,7 +94,18 @@ def _assert_eval_json(d):
 
 def test_json_shape_with_sweep(script, capsys, run_dir):
     p = _json_run(script, capsys, "--run", str(run_dir), "--json", "--gammas", GAMMAS_ARG)
-    assert set(p) == {"run", "seed_index", "iteration", "gamma", "noise", "seed", "stationary", "moving", "sweep", "lqr"}
+    assert set(p) == {
+        "run",
+        "seed_index",
+        "iteration",
+        "gamma",
+        "noise",
+        "seed",
+        "stationary",
+        "moving",
+        "sweep",
+        "lqr",
+    }
     assert p["run"] == str(run_dir) and p["seed_index"] == 0 and p["iteration"] == E2E_CFG.iterations
     assert p["gamma"] == 0.0 and p["noise"] is True and p["seed"] is None
     _assert_eval_json(p)
@@ -178,11 +189,14 @@ def test_table_and_out_files(script, capsys, run_dir, tmp_path):
 # Bad input
 
 
-@pytest.mark.parametrize("make, shown", [
-    (lambda tmp, run: tmp / "no_such_run", "no_such_run"),
-    (lambda tmp, run: tmp, None),  # an existing directory without a run: named in the message
-    (lambda tmp, run: tmp / "file.txt", "file.txt"),
-])
+@pytest.mark.parametrize(
+    "make, shown",
+    [
+        (lambda tmp, run: tmp / "no_such_run", "no_such_run"),
+        (lambda tmp, run: tmp, None),  # an existing directory without a run: named in the message
+        (lambda tmp, run: tmp / "file.txt", "file.txt"),
+    ],
+)
 def test_a_directory_without_a_run_exits_2_naming_it(script, capsys, tmp_path, run_dir, make, shown):
     path = make(tmp_path, run_dir)
     if path.name == "file.txt":
@@ -206,15 +220,18 @@ def test_a_run_without_checkpoints_exits_2(script, capsys, tmp_path):
     assert len(lines) == 1 and str(tmp_path) in lines[0] and "checkpoint" in lines[0]
 
 
-@pytest.mark.parametrize("argv, shown", [
-    (["--gamma", "nan"], "nan"),
-    (["--gammas", "1,abc"], "abc"),
-    (["--seed", "-1"], "seed"),
-    (["--seed-index", "-1"], "-1"),
-    (["--seed-index", "1"], "seed-index 1"),  # a single-seed run
-    (["--sweep", "--gammas", "0,1"], "--gammas"),
-    (["--bogus"], "--bogus"),
-])
+@pytest.mark.parametrize(
+    "argv, shown",
+    [
+        (["--gamma", "nan"], "nan"),
+        (["--gammas", "1,abc"], "abc"),
+        (["--seed", "-1"], "seed"),
+        (["--seed-index", "-1"], "-1"),
+        (["--seed-index", "1"], "seed-index 1"),  # a single-seed run
+        (["--sweep", "--gammas", "0,1"], "--gammas"),
+        (["--bogus"], "--bogus"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(script, capsys, run_dir, argv, shown):
     assert_exits_2_with_one_line(script.main, ["--run", str(run_dir), *argv], capsys, shown)
 
@@ -228,8 +245,13 @@ def test_run_is_required(script, capsys):
 
 def test_subprocess_missing_run_dir_exit_2_without_traceback(tmp_path):
     missing = tmp_path / "nothing_here"
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--run", str(missing), "--json"],
-                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--run", str(missing), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2 and proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and str(missing) in lines[0] and "Traceback" not in proc.stderr
@@ -241,7 +263,10 @@ def test_subprocess_missing_run_dir_exit_2_without_traceback(tmp_path):
 
 def test_join_negative_values():
     assert eval_cli.join_negative_values(["--gammas", "-90,0", "--gamma", "-5", "--run", "-x"]) == [
-        "--gammas=-90,0", "--gamma=-5", "--run", "-x"
+        "--gammas=-90,0",
+        "--gamma=-5",
+        "--run",
+        "-x",
     ]
     assert eval_cli.join_negative_values(["--gamma", "--json"]) == ["--gamma", "--json"]
 
@@ -251,5 +276,6 @@ def test_sweep_gammas_match_the_library():
 
     opts = eval_cli.EvalOptions(0.0, None, True, True, 0, None, False)
     np.testing.assert_array_equal(opts.sweep_gammas(), np.asarray(sweep_gammas(15.0)))
-    assert opts.sweep_gammas().dtype == np.float32 and len(opts.sweep_gammas()) == 25
+    gammas = opts.sweep_gammas()
+    assert gammas is not None and gammas.dtype == np.float32 and len(gammas) == 25
     assert eval_cli.EvalOptions(0.0, None, False, True, 0, None, False).sweep_gammas() is None

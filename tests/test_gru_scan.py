@@ -50,7 +50,11 @@ def test_gru_scan_forward_equals_the_cell_scanned():
 
 @pytest.mark.parametrize(
     "x_shape, h0_shape, needle",
-    [((B, T, N_IN + 1), (B, H), "x must be"), ((B, N_IN), (B, H), "x must be"), ((T, B, N_IN), (B + 1, H), "h0 must be")],
+    [
+        ((B, T, N_IN + 1), (B, H), "x must be"),
+        ((B, N_IN), (B, H), "x must be"),
+        ((T, B, N_IN), (B + 1, H), "h0 must be"),
+    ],
 )
 def test_gru_scan_rejects_bad_shapes_naming_them(x_shape, h0_shape, needle):
     _, params, _, _, _ = _setup()
@@ -61,7 +65,10 @@ def test_gru_scan_rejects_bad_shapes_naming_them(x_shape, h0_shape, needle):
 
 def test_gru_scan_gradients_equal_autodiff_of_the_cell():
     cell, params, h0, x, target = _setup()
-    grad = lambda run: jax.grad(_loss(run, target), argnums=(0, 1, 2))(params, h0, x)  # noqa: E731
+
+    def grad(run):
+        return jax.grad(_loss(run, target), argnums=(0, 1, 2))(params, h0, x)
+
     mine = grad(gru_scan)
     ref = grad(lambda p, h, xx: _cell_scan(cell, p, h, xx))
     chex.assert_trees_all_equal_shapes_and_dtypes(mine, ref)
@@ -76,11 +83,17 @@ def test_gru_scan_gradient_matches_finite_differences():
     """Independent of JAX's autodiff: a directional derivative by central differences (float64)."""
     with jax.enable_x64(True):
         params, h0, x, target = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), _setup(seed=1)[1:])
-        f = lambda p: _loss(gru_scan, target)(p, h0, x)  # noqa: E731
+
+        def f(p):
+            return _loss(gru_scan, target)(p, h0, x)
+
         g = jax.grad(f)(params)
         direction = jax.tree.map(lambda a: jax.random.normal(jax.random.PRNGKey(7), a.shape, a.dtype), params)
         eps = 1e-5
-        shift = lambda s: jax.tree.map(lambda p, d: p + s * eps * d, params, direction)  # noqa: E731
+
+        def shift(s):
+            return jax.tree.map(lambda p, d: p + s * eps * d, params, direction)
+
         fd = (f(shift(1.0)) - f(shift(-1.0))) / (2 * eps)
         analytic = sum(jnp.vdot(a, d) for a, d in zip(jax.tree.leaves(g), jax.tree.leaves(direction)))
         assert abs(float(fd)) > 1.0

@@ -30,8 +30,9 @@ print(json.dumps(seen))
 
 
 def test_imports_point_one_way():
-    res = subprocess.run([sys.executable, "-c", PROBE, json.dumps(STEPS)], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300)
+    res = subprocess.run(
+        [sys.executable, "-c", PROBE, json.dumps(STEPS)], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
     assert res.returncode == 0, res.stderr
     seen = {step: set(mods) for step, mods in json.loads(res.stdout).items()}
     assert "jax" not in seen["cli"] and not any(m.startswith("jax.") for m in seen["cli"])

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import OpenLoop
+
 from jaxtp import algorithms as alg
 from jaxtp import memory as mem
 from jaxtp.config import preset
@@ -137,8 +137,10 @@ def test_tiny_budget_policy_beats_doing_nothing():
     J = np.asarray(metrics["J_stationary"])
     J0 = zero_action_J(cfg, evaluation_key(state))  # the same evaluation episodes (noise)
     np.testing.assert_allclose(J0, cfg.dt * cfg.episode_steps * 0.7, rtol=0.02)  # ~2.8
-    print(f"tiny-learns: J_stationary {J[-1]:.4f} (untrained {J[cfg.policy_delay - 1]:.4f}, doing nothing {J0:.4f}), "
-          f"J_moving {float(np.asarray(metrics['J_moving'])[-1]):.4f}")
+    print(
+        f"tiny-learns: J_stationary {J[-1]:.4f} (untrained {J[cfg.policy_delay - 1]:.4f}, doing nothing {J0:.4f}), "
+        f"J_moving {float(np.asarray(metrics['J_moving'])[-1]):.4f}"
+    )
     assert np.isnan(np.asarray(metrics["policy_loss"])[: cfg.policy_delay]).all()
     assert J[-1] < 0.5 * J0, f"J after {cfg.iterations} iterations {J[-1]:.3f}, doing nothing {J0:.3f}"
     assert J[-1] < 0.5 * J[cfg.policy_delay - 1]  # and much better than the untrained policy
@@ -155,6 +157,8 @@ def test_quick_preset_within_20_percent_of_lqr_on_stationary_targets(tmp_path):
     final = run_training(cfg, tmp_path / "quick")
     assert final == json.loads((tmp_path / "quick" / "final.json").read_text())
     ratio = final["J_stationary"] / final["lqr_J_stationary"]
-    print(f"quick: J_stationary {final['J_stationary']:.4f}, LQR {final['lqr_J_stationary']:.4f}, ratio {ratio:.3f}; "
-          f"J_moving {final['J_moving']:.4f}, LQR {final['lqr_J_moving']:.4f}; wall {final['wall_s']:.0f} s")
+    print(
+        f"quick: J_stationary {final['J_stationary']:.4f}, LQR {final['lqr_J_stationary']:.4f}, ratio {ratio:.3f}; "
+        f"J_moving {final['J_moving']:.4f}, LQR {final['lqr_J_moving']:.4f}; wall {final['wall_s']:.0f} s"
+    )
     assert final["J_stationary"] <= 1.2 * final["lqr_J_stationary"], final

@@ -38,7 +38,7 @@ def holder(tmp_path):
     run.mkdir()
     proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(run)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        assert proc.stdout.readline().strip() == "locked"
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "locked"
         yield run, proc
     finally:
         if proc.poll() is None:
@@ -70,8 +70,13 @@ def test_live_writer_in_another_process_refuses(holder):
 def test_script_refuses_second_writer_with_status_2(holder):
     run, proc = holder
     save_config(run, preset("tiny"), 1)
-    res = subprocess.run([sys.executable, "scripts/train.py", "--out", str(run), "--resume", "--no-progress"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "scripts/train.py", "--out", str(run), "--resume", "--no-progress"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and f"in use by process {proc.pid}" in lines[0], lines
@@ -104,5 +109,9 @@ def test_unlocked_lock_file_with_a_reused_live_pid_is_taken_over(tmp_path):
 
 def test_script_second_writer_message_in_process(holder, capsys):
     run, proc = holder
-    assert_exits_2_with_one_line(_train_main(), ["--preset", "tiny", "--out", str(run), "--no-progress"], capsys,
-                                 f"run directory {run} is in use by process {proc.pid}")
+    assert_exits_2_with_one_line(
+        _train_main(),
+        ["--preset", "tiny", "--out", str(run), "--no-progress"],
+        capsys,
+        f"run directory {run} is in use by process {proc.pid}",
+    )

@@ -56,8 +56,12 @@ def test_policy_loss_gain_is_positions_only():
 
 
 def test_policy_loss_hand_value():
-    x = np.array([[[0.1, 0.2, 5.0, -3.0], [0.0, -0.4, 1.0, 1.0]], [[0.5, 0.5, 0.0, 0.0], [1.0, 0.0, -2.0, 7.0]]], np.float32)
-    tgt = np.array([[[0.0, 0.0, 0.0, 0.0], [0.3, 0.0, 0.0, 0.0]], [[0.5, -0.5, 9.0, 9.0], [0.0, 0.0, 0.0, 0.0]]], np.float32)
+    x = np.array(
+        [[[0.1, 0.2, 5.0, -3.0], [0.0, -0.4, 1.0, 1.0]], [[0.5, 0.5, 0.0, 0.0], [1.0, 0.0, -2.0, 7.0]]], np.float32
+    )
+    tgt = np.array(
+        [[[0.0, 0.0, 0.0, 0.0], [0.3, 0.0, 0.0, 0.0]], [[0.5, -0.5, 9.0, 9.0], [0.0, 0.0, 0.0, 0.0]]], np.float32
+    )
     # sum over positions of squared error, per (step, episode): 0.05, 0.25, 1.0, 1.0 -> mean 0.575
     np.testing.assert_allclose(float(policy_loss(x, tgt)), 0.575, rtol=1e-6)
 

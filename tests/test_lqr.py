@@ -182,7 +182,9 @@ def test_lqr_noisy_J_same_key_equal_other_key_differs(lqr, params, lqr_eval_nois
 
 def test_lqr_J_grows_with_rotation(lqr_sweep_nf):
     gammas, sweep = lqr_sweep_nf
-    J = {float(g): (float(s), float(m)) for g, s, m in zip(gammas, sweep["stationary"].mean(1), sweep["moving"].mean(1))}
+    J = {
+        float(g): (float(s), float(m)) for g, s, m in zip(gammas, sweep["stationary"].mean(1), sweep["moving"].mean(1))
+    }
     for k in (0, 1):  # stationary, moving
         assert J[90.0][k] > J[60.0][k] > J[0.0][k]
         assert J[-90.0][k] > J[-60.0][k] > J[0.0][k]
@@ -194,4 +196,3 @@ def test_lqr_J_values_in_the_expected_range(lqr_eval_nf):
     Guards against silent changes of the task, the cost or the controller."""
     np.testing.assert_allclose(float(lqr_eval_nf["stationary"].J), 0.35447, atol=2e-4)
     np.testing.assert_allclose(float(lqr_eval_nf["moving"].J), 0.40186, atol=2e-4)
-

@@ -44,9 +44,9 @@ def test_transition_model_shapes(batch):
     chex.assert_shape(h_adv, batch + (H,))
     mu2, logvar2 = model.apply(params, h_adv, method=TransitionModel.head)
     chex.assert_shape([mu2, logvar2], batch + (4,))
-    np.testing.assert_allclose(h_adv, h1, atol=1e-6)
-    np.testing.assert_allclose(mu2, mu, atol=1e-6)
-    np.testing.assert_allclose(logvar2, logvar, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(h_adv), np.asarray(h1), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(mu2), np.asarray(mu), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(logvar2), np.asarray(logvar), atol=1e-6)
     # the carry matters: a non-zero carry changes the prediction
     _, (mu3, _) = model.apply(params, h0 + 1.0, y, u)
     assert not np.allclose(mu3, mu)
@@ -62,8 +62,8 @@ def test_transition_model_is_per_example_over_a_batch():
     for i in range(4):
         hi, (mui, lvi) = model.apply(params, h[i], y[i], u[i])
         np.testing.assert_allclose(hi, hb[i], atol=1e-5)
-        np.testing.assert_allclose(mui, mub[i], atol=1e-5)
-        np.testing.assert_allclose(lvi, lvb[i], atol=1e-5)
+        np.testing.assert_allclose(np.asarray(mui), np.asarray(mub)[i], atol=1e-5)
+        np.testing.assert_allclose(np.asarray(lvi), np.asarray(lvb)[i], atol=1e-5)
 
 
 @pytest.mark.parametrize("batch", BATCHES)
@@ -77,6 +77,7 @@ def test_policy_mlp_shapes(batch):
     assert carry1 == ()
     chex.assert_shape([mu, log_std], batch + (2,))
     assert np.all(np.abs(mu) <= 1.0)
+    log_std = np.asarray(log_std)
     assert np.all((log_std >= LOG_STD_MIN) & (log_std <= LOG_STD_MAX))
 
 
@@ -209,6 +210,7 @@ def test_transition_logvar_head_is_bounded_for_huge_inputs():
     model = TransitionModel(hidden=H, dense=8)
     params = model.init(jax.random.PRNGKey(0), model.initialize_carry(()), jnp.zeros(4), jnp.zeros(2))
     _, lv = model.apply(params, 1e3 * jnp.ones(H), method=TransitionModel.head)
+    lv = np.asarray(lv)
     assert np.all((lv >= LOGVAR_MIN) & (lv <= LOGVAR_MAX))
 
 
@@ -219,7 +221,7 @@ def test_transition_delta_scale_scales_mu_only():
     mu1, lv1 = m1.apply(params, h, method=TransitionModel.head)
     mu2, lv2 = m2.apply(params, h, method=TransitionModel.head)
     np.testing.assert_allclose(mu2, 0.05 * mu1, rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(lv2, lv1)
+    np.testing.assert_allclose(np.asarray(lv2), np.asarray(lv1))
 
 
 def test_sample_next_mean_and_spread():

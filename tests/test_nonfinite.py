@@ -15,6 +15,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 
 from jaxtp.config import preset
@@ -53,6 +54,7 @@ def _hooked_quadratic(hook, model):
 @pytest.mark.parametrize("kind", ["grad", "loss"])
 def test_loss_hook_injects_nan_only_in_its_iterations(kind):
     hook = faults.loss_hook(faults.parse(f"nan_transition_{kind}:3"))
+    assert hook is not None
     w = {"w": jnp.ones(3)}
     loss, grads = jax.value_and_grad(_hooked_quadratic(hook, "transition"))(w, jnp.int32(3))
     assert math.isfinite(loss) == (kind == "grad")
@@ -73,6 +75,7 @@ def test_hooks_exist_only_for_their_faults():
 
 def test_checkpoint_hook_fails_only_its_iteration():
     hook = faults.before_publish(faults.parse("enospc_checkpoint:2"))
+    assert hook is not None
     hook(1)
     hook(3)
     with pytest.raises(OSError) as exc:
@@ -113,6 +116,7 @@ def test_optimizer_discards_and_counts_non_finite_updates(grad_clip):
         p = jax.tree.map(lambda a, u: a + u, p, updates)
     for a, b in zip(jax.tree.leaves(p), jax.tree.leaves(params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert isinstance(state, optax.ApplyIfFiniteState)
     assert int(state.notfinite_count) == 200 and int(state.total_notfinite) == 200
     updates, state = step({"w": jnp.ones(3), "b": jnp.ones(())}, state, p)
     assert np.all(np.asarray(updates["w"]) != 0)
@@ -123,8 +127,14 @@ def test_optimizer_discards_and_counts_non_finite_updates(grad_clip):
 
 
 def _row(it, seed=0, t_loss=1.0, t_bad=0, p_loss=2.0, p_bad=0):
-    return {"iteration": it, "seed": seed, "transition_loss": t_loss, "transition_notfinite_count": float(t_bad),
-            "policy_loss": p_loss, "policy_notfinite_count": float(p_bad)}
+    return {
+        "iteration": it,
+        "seed": seed,
+        "transition_loss": t_loss,
+        "transition_notfinite_count": float(t_bad),
+        "policy_loss": p_loss,
+        "policy_notfinite_count": float(p_bad),
+    }
 
 
 def test_bad_update_message():
@@ -133,10 +143,12 @@ def test_bad_update_message():
     assert bad_update_message(cfg, rows, 2) is None
     rows.append(_row(3, t_loss=float("nan"), t_bad=5))
     msg = bad_update_message(cfg, rows, 3)
+    assert msg is not None
     assert msg.startswith("transition model: 5 consecutive non-finite updates (max_bad_updates 5) at iteration 3")
     assert "last finite transition loss 0.25 at iteration 2" in msg
     multi = [_row(1, seed=0), _row(1, seed=1, p_loss=float("nan"), p_bad=7)]
     msg = bad_update_message(cfg, multi, 1)
+    assert msg is not None
     assert "policy model: 7 consecutive" in msg and "at iteration 1 (seed 1)" in msg
 
 
@@ -150,9 +162,26 @@ def faulty_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("nonfinite") / "run"
     env = {**os.environ, faults.ENV: "nan_transition_grad:2,nan_policy_loss:4+"}
     res = subprocess.run(
-        [sys.executable, "scripts/train.py", "--preset", "tiny", "--iterations", "6", "--max-bad-updates", "9",
-         "--keep", "10", "--out", str(run), "--no-progress"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "scripts/train.py",
+            "--preset",
+            "tiny",
+            "--iterations",
+            "6",
+            "--max-bad-updates",
+            "9",
+            "--keep",
+            "10",
+            "--out",
+            str(run),
+            "--no-progress",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     with open(run / "metrics.csv") as f:
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
@@ -168,8 +197,9 @@ def test_persistent_fault_stops_with_the_promised_message(faulty_run):
     assert res.returncode == 3, res.stderr
     last = res.stderr.strip().splitlines()[-1]
     loss3 = next(r["policy_loss"] for r in rows if r["iteration"] == 3)
-    assert last.startswith("stopped: policy model: 16 consecutive non-finite updates (max_bad_updates 9) "
-                           "at iteration 5;")
+    assert last.startswith(
+        "stopped: policy model: 16 consecutive non-finite updates (max_bad_updates 9) at iteration 5;"
+    )
     assert f"last finite policy loss {loss3:.6g} at iteration 3" in last
     assert f"the checkpoints in {run / 'checkpoints'} are intact" in last
     assert [r["iteration"] for r in rows] == [1, 2, 3, 4, 5]  # stopped before iteration 6
@@ -192,7 +222,10 @@ def test_bad_updates_are_counted(faulty_run):
 @pytest.mark.slow
 def test_discarded_updates_leave_parameters_finite_and_unchanged(faulty_run):
     _, _, _, states = faulty_run
-    leaves = lambda tree: [np.asarray(x) for x in jax.tree.leaves(tree)]  # noqa: E731
+
+    def leaves(tree):
+        return [np.asarray(x) for x in jax.tree.leaves(tree)]
+
     for state in states.values():
         for x in leaves((state.transition_params, state.policy_params, state.transition_opt, state.policy_opt)):
             assert np.all(np.isfinite(x)) if x.dtype.kind == "f" else True

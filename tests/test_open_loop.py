@@ -31,7 +31,7 @@ def test_controller_plays_the_plan_and_repeats_the_last_action(jit_rollout, nf_p
     traj = jax.device_get(jit_rollout(jax.random.PRNGKey(0), ctrl, plan, nf_params, state))
     np.testing.assert_allclose(traj.action, np.clip(np.asarray(plan), -1, 1), atol=1e-7)
     assert int(ctrl.init_carry(plan)) == 0
-    action, carry = ctrl.act(plan, jnp.int32(T + 7), None, None, None)
+    action, carry = ctrl.act(plan, jnp.int32(T + 7), jnp.zeros(4), jnp.zeros(4), jax.random.PRNGKey(0))
     np.testing.assert_allclose(action, np.clip(np.asarray(plan[-1]), -1, 1))
     assert int(carry) == T + 8
 

@@ -11,8 +11,17 @@ import pytest
 
 from jaxtp.run import progress as pg
 
-ROW = {"iteration": 3, "seed": 0, "transition_loss": -1.23456, "policy_loss": 0.012345, "J_stationary": 0.5,
-       "J_moving": 0.75, "lqr_J_stationary": 0.369, "lqr_J_moving": 0.405, "wall_s": 2.0}
+ROW = {
+    "iteration": 3,
+    "seed": 0,
+    "transition_loss": -1.23456,
+    "policy_loss": 0.012345,
+    "J_stationary": 0.5,
+    "J_moving": 0.75,
+    "lqr_J_stationary": 0.369,
+    "lqr_J_moving": 0.405,
+    "wall_s": 2.0,
+}
 
 
 def test_progress_line_shows_the_bar_eta_and_metrics(monkeypatch):
@@ -24,8 +33,10 @@ def test_progress_line_shows_the_bar_eta_and_metrics(monkeypatch):
     bar(4, {**ROW, "iteration": 4})
     first, second = out.getvalue().splitlines()
     # 30 s for 1 iteration of this session, 7 to go
-    assert first == ("iter 3/10 [######..............] ETA 3m30s  L_trans -1.235  L_pol 0.0123  J_stat 0.500  "
-                     "J_mov 0.750  (LQR 0.369/0.405)")
+    assert first == (
+        "iter 3/10 [######..............] ETA 3m30s  L_trans -1.235  L_pol 0.0123  J_stat 0.500  "
+        "J_mov 0.750  (LQR 0.369/0.405)"
+    )
     assert second.startswith("iter 4/10 [########............] ETA 2m30s ")  # 50 s for 2, 6 to go
 
 

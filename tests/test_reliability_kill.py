@@ -24,8 +24,17 @@ from jaxtp.run.signals import StopFlag
 
 ROOT = Path(__file__).resolve().parents[1]
 ITERATIONS = 5
-TRAIN = [sys.executable, "scripts/train.py", "--preset", "tiny", "--iterations", str(ITERATIONS),
-         "--checkpoint-every", "1", "--no-progress"]
+TRAIN = [
+    sys.executable,
+    "scripts/train.py",
+    "--preset",
+    "tiny",
+    "--iterations",
+    str(ITERATIONS),
+    "--checkpoint-every",
+    "1",
+    "--no-progress",
+]
 RESUME = [sys.executable, "scripts/train.py", "--resume", "--no-progress"]
 
 
@@ -38,8 +47,9 @@ def env(tmp_path_factory):
 
 
 def start(args, env, **extra_env):
-    return subprocess.Popen(args, cwd=ROOT, env={**env, **extra_env}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        args, cwd=ROOT, env={**env, **extra_env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def finish(proc, timeout=300):
@@ -56,8 +66,13 @@ def outcome(run: Path) -> dict:
     newest = ckpt.list_checkpoints(run / "checkpoints")[-1]
     manifest = ckpt.verify(newest)
     metrics = [{k: v for k, v in r.items() if k != "wall_s"} for r in manifest["metrics"]]
-    return {"rows": rows, "final": final, "checkpoint": newest.name, "state_sha256": manifest["sha256"],
-            "checkpoint_metrics": metrics}
+    return {
+        "rows": rows,
+        "final": final,
+        "checkpoint": newest.name,
+        "state_sha256": manifest["sha256"],
+        "checkpoint_metrics": metrics,
+    }
 
 
 def wait_for(proc, predicate, timeout=300.0, poll=0.005):

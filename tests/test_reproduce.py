@@ -24,31 +24,51 @@ import pytest
 from conftest import load_script
 from PIL import Image
 
-from jaxtp.report import canvas, claims as cl
+from jaxtp.report import canvas
+from jaxtp.report import claims as cl
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "reproduce.py"
 ITERATIONS = 3  # tiny preset, shortened further for the test
-FIGURES = ("eval_task", "learning_curves", "predictions", "predictions_moving", "trajectories", "gamma_sweep",
-           "lqr_states")
+FIGURES = (
+    "eval_task",
+    "learning_curves",
+    "predictions",
+    "predictions_moving",
+    "trajectories",
+    "gamma_sweep",
+    "lqr_states",
+)
 CSVS = ("eval_task", "learning_curves", "predictions", "trajectories", "gamma_sweep", "lqr_states", "reaching")
-CLAIM_IDS = {"approaches_lqr_stationary", "approaches_lqr_moving", "stationary_lower_mse", "stationary_better_J",
-             "predictions_diverge", "fail_beyond_90", "track_lqr", "lqr_overshoot"}
+CLAIM_IDS = {
+    "approaches_lqr_stationary",
+    "approaches_lqr_moving",
+    "stationary_lower_mse",
+    "stationary_better_J",
+    "predictions_diverge",
+    "fail_beyond_90",
+    "track_lqr",
+    "lqr_overshoot",
+}
 MIN_VARIANCE = 100.0  # grey-level variance of a PNG; a blank (single-colour) canvas has 0
 
 
 def _run(args, env, timeout=900):
     t0 = time.time()
-    proc = subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout
+    )
     return proc, time.time() - t0
 
 
 @pytest.fixture(scope="module")
 def jax_env(tmp_path_factory):
     env = dict(os.environ)
-    env.update(JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax-cache")),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    env.update(
+        JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax-cache")),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+        JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+    )
     return env
 
 
@@ -56,8 +76,20 @@ def jax_env(tmp_path_factory):
 def reproduced(tmp_path_factory, jax_env):
     """``(out, proc, seconds)`` of one tiny reproduction."""
     out = tmp_path_factory.mktemp("reproduce") / "tiny"
-    proc, seconds = _run(["--preset", "tiny", "--out", str(out), "--no-progress", "--override",
-                          f"iterations={ITERATIONS}", "--open-loop-steps", "30"], jax_env)
+    proc, seconds = _run(
+        [
+            "--preset",
+            "tiny",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--override",
+            f"iterations={ITERATIONS}",
+            "--open-loop-steps",
+            "30",
+        ],
+        jax_env,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, proc, seconds
 
@@ -190,8 +222,10 @@ def test_from_regenerates_the_report_without_training(reproduced, results, jax_e
     assert seconds < first_seconds
     again = json.loads((out / "results.json").read_text())
     for cond in ("stationary", "moving"):
-        assert again["policy"]["trained_on_stationary"]["final"][cond]["J"] == \
-            results["policy"]["trained_on_stationary"]["final"][cond]["J"]
+        assert (
+            again["policy"]["trained_on_stationary"]["final"][cond]["J"]
+            == results["policy"]["trained_on_stationary"]["final"][cond]["J"]
+        )
     assert [c["holds"] for c in again["claims"]] == [c["holds"] for c in results["claims"]]
     assert all((out / "figures" / f"{n}.png").is_file() for n in FIGURES)
     assert proc.stdout.strip().splitlines()[-1].startswith(f"report written to {out / 'report.md'}")
@@ -202,8 +236,9 @@ def test_from_regenerates_the_report_without_training(reproduced, results, jax_e
 
 
 def test_from_a_directory_without_runs_exits_2_with_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--from", str(tmp_path)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--from", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "holds no runs" in lines[0] and str(tmp_path) in lines[0], proc.stderr
@@ -243,8 +278,12 @@ def test_user_errors_exit_2(script, tmp_path, capsys):
 def test_parse_overrides_types_the_values():
     from jaxtp.config import parse_overrides
 
-    assert parse_overrides(["iterations=3", "policy_lr=1e-3", "imagine-sample-policy=false", "targets=mixed"]) \
-        == {"iterations": 3, "policy_lr": 1e-3, "imagine_sample_policy": False, "targets": "mixed"}
+    assert parse_overrides(["iterations=3", "policy_lr=1e-3", "imagine-sample-policy=false", "targets=mixed"]) == {
+        "iterations": 3,
+        "policy_lr": 1e-3,
+        "imagine_sample_policy": False,
+        "targets": "mixed",
+    }
 
 
 class _FakeTraining:

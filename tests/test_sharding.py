@@ -27,7 +27,9 @@ for dp in (False, True):
     leaves = jax.tree.leaves(st.policy_params)
     out[str(dp)] = {"rows": rows, "policy_sum": float(sum(np.abs(np.asarray(x)).sum() for x in leaves))}
     if dp:
-        sample = jax.jit(lambda s: __import__("jaxtp.sharding", fromlist=["x"]).constrain_batch(s.memory.data.obs[:16]))(st)
+        from jaxtp.sharding import constrain_batch
+
+        sample = jax.jit(lambda s: constrain_batch(s.memory.data.obs[:16]))(st)
         out["n_shards"] = len(sample.sharding.device_set)
 print(json.dumps(out))
 """
@@ -36,7 +38,9 @@ print(json.dumps(out))
 @pytest.mark.slow
 def test_sharded_training_matches_single_device():
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
-    proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, cwd=ROOT, timeout=600
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["n_shards"] == 2

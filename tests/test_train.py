@@ -104,9 +104,19 @@ def test_iteration_advances_everything_and_reports_metrics():
     assert int(st2.memory.size) == 2 * E2E_CFG.episodes_per_iteration
     assert not leaves_equal(p0, st2.policy_params)
     expected = {
-        "transition_loss", "transition_train_mse", "transition_grad_norm", "policy_loss", "policy_grad_norm",
-        "J_stationary", "J_moving", "pred_mse_1step", "pred_mse_ar",
-        "transition_notfinite_count", "transition_total_notfinite", "policy_notfinite_count", "policy_total_notfinite",
+        "transition_loss",
+        "transition_train_mse",
+        "transition_grad_norm",
+        "policy_loss",
+        "policy_grad_norm",
+        "J_stationary",
+        "J_moving",
+        "pred_mse_1step",
+        "pred_mse_ar",
+        "transition_notfinite_count",
+        "transition_total_notfinite",
+        "policy_notfinite_count",
+        "policy_total_notfinite",
     }
     assert set(m2) == expected
     for m in (m1, m2):

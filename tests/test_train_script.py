@@ -22,7 +22,9 @@ FINAL = {"iterations", *FINAL_KEYS, "wall_s"}
 
 
 def _run(*args, timeout=300):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +72,12 @@ BAD = [
 @pytest.mark.parametrize("argv, shown", BAD)
 def test_bad_config_values_exit_2_with_one_line(train_main, capsys, tmp_path, argv, shown):
     with pytest.raises(SystemExit) as exc:
-        run_main(train_main, ["--preset", "tiny", "--out", str(tmp_path / "r"), *argv] if argv[0] != "--preset"
-                 else [*argv, "--out", str(tmp_path / "r")])
+        run_main(
+            train_main,
+            ["--preset", "tiny", "--out", str(tmp_path / "r"), *argv]
+            if argv[0] != "--preset"
+            else [*argv, "--out", str(tmp_path / "r")],
+        )
     assert exc.value.code == 2
     captured = capsys.readouterr()
     assert captured.out == ""
@@ -96,14 +102,20 @@ def test_resume_on_a_directory_without_a_run_exits_2(train_main, capsys, tmp_pat
 SLOW = pytest.mark.slow  # each subprocess pays a JAX import; one stays in the fast set
 
 
-@pytest.mark.parametrize("args, shown", [
-    pytest.param(["--preset", "tiny", "--transition-batch-size", "0"], "transition_batch_size", marks=SLOW),
-    pytest.param(["--preset", "tiny", "--warmup-steps", "150", "--unroll-steps", "60"], "warmup_steps + unroll_steps",
-                 marks=SLOW),
-    pytest.param(["--preset", "tiny", "--policy-lr", "-0.5"], "-0.5", marks=SLOW),
-    pytest.param(["--preset", "unknown-preset"], "unknown-preset", marks=SLOW),
-    (["--resume"], "OUT"),  # a directory that holds no run
-])
+@pytest.mark.parametrize(
+    "args, shown",
+    [
+        pytest.param(["--preset", "tiny", "--transition-batch-size", "0"], "transition_batch_size", marks=SLOW),
+        pytest.param(
+            ["--preset", "tiny", "--warmup-steps", "150", "--unroll-steps", "60"],
+            "warmup_steps + unroll_steps",
+            marks=SLOW,
+        ),
+        pytest.param(["--preset", "tiny", "--policy-lr", "-0.5"], "-0.5", marks=SLOW),
+        pytest.param(["--preset", "unknown-preset"], "unknown-preset", marks=SLOW),
+        (["--resume"], "OUT"),  # a directory that holds no run
+    ],
+)
 def test_subprocess_bad_input_exit_2_without_traceback(tmp_path, args, shown):
     out = tmp_path / "OUT"
     proc = _run(*args, "--out", str(out), timeout=120)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import control
 import jax
@@ -13,9 +14,7 @@ import numpy as np
 from jaxtp.validation import ConfigError, check_shape, is_finite_number
 
 # The gain printed in the paper's appendix, for kappa = 5.
-PAPER_K = np.array(
-    [[3.16227766, 0.0, 1.50496215, 0.0], [0.0, 3.16227766, 0.0, 1.50496215]], dtype=np.float64
-)
+PAPER_K = np.array([[3.16227766, 0.0, 1.50496215, 0.0], [0.0, 3.16227766, 0.0, 1.50496215]], dtype=np.float64)
 
 
 def lqr_matrices(kappa: float = 5.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -51,10 +50,10 @@ class LQRController:
 
     u_max: float = 1.0
 
-    def init_carry(self, params):
+    def init_carry(self, params: Any) -> Any:
         return ()
 
-    def act(self, params, carry, obs, target, key):
+    def act(self, params: Any, carry: Any, obs: jax.Array, target: jax.Array, key: jax.Array) -> tuple[jax.Array, Any]:
         return lqr_action(params, obs, target, self.u_max), carry
 
     @staticmethod

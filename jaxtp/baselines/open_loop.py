@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Any, cast
 
 import chex
 import jax
@@ -43,10 +44,10 @@ class OpenLoopController:
 
     u_max: float = 1.0
 
-    def init_carry(self, params):
+    def init_carry(self, params: Any) -> Any:
         return jnp.zeros((), jnp.int32)
 
-    def act(self, params, carry, obs, target, key):
+    def act(self, params: Any, carry: Any, obs: jax.Array, target: jax.Array, key: jax.Array) -> tuple[jax.Array, Any]:
         action = params[jnp.minimum(carry, params.shape[0] - 1)]
         return jnp.clip(action, -self.u_max, self.u_max), carry + 1
 
@@ -63,11 +64,10 @@ def episode_cost(z: jax.Array, env_params: plane.EnvParams, state: plane.EnvStat
     return cost_J(traj, env.dt)
 
 
-@struct.dataclass
-class OpenLoopResult:
-    actions: chex.Array  # [..., T, 2] the best plan of each episode (inside +-u_max)
-    J: chex.Array  # [...] its noise-free J
-    J_curve: chex.Array  # [n_steps, ...] J before each Adam step (the optimization's progress)
+class OpenLoopResult(struct.PyTreeNode):
+    actions: jax.Array  # [..., T, 2] the best plan of each episode (inside +-u_max)
+    J: jax.Array  # [...] its noise-free J
+    J_curve: jax.Array  # [n_steps, ...] J before each Adam step (the optimization's progress)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,10 +77,10 @@ class _DerotatedLQR:
 
     u_max: float = 1.0
 
-    def init_carry(self, params):
+    def init_carry(self, params: Any) -> Any:
         return ()
 
-    def act(self, params, carry, obs, target, key):
+    def act(self, params: Any, carry: Any, obs: jax.Array, target: jax.Array, key: jax.Array) -> tuple[jax.Array, Any]:
         K, R = params
         u = lqr_action(K, obs, target, self.u_max) @ R.T
         return jnp.clip(u, -self.u_max, self.u_max), carry
@@ -112,7 +112,8 @@ def _optimize_one(env_params: plane.EnvParams, state: plane.EnvState, K, n_steps
         best_z = jnp.where(better, z, best_z)
         best_J = jnp.where(better, J, best_J)
         updates, opt = tx.update(g, opt, z)
-        return (optax.apply_updates(z, updates), opt, best_z, best_J), J
+        z_next = cast(jax.Array, optax.apply_updates(z, updates))  # (optax types it as any pytree)
+        return (z_next, opt, best_z, best_J), J
 
     init = (z0, tx.init(z0), z0, jnp.asarray(jnp.inf, jnp.float32))
     (z, _, best_z, best_J), curve = jax.lax.scan(step, init, None, length=n_steps)
@@ -158,9 +159,12 @@ def _both_states() -> plane.EnvState:
 
 def _split(result: OpenLoopResult) -> dict[str, OpenLoopResult]:
     n = N_TARGETS
-    pick = lambda sl: OpenLoopResult(  # noqa: E731
-        actions=result.actions[..., sl, :, :], J=result.J[..., sl], J_curve=result.J_curve[..., sl]
-    )
+
+    def pick(sl):
+        return OpenLoopResult(
+            actions=result.actions[..., sl, :, :], J=result.J[..., sl], J_curve=result.J_curve[..., sl]
+        )
+
     return {"stationary": pick(slice(0, n)), "moving": pick(slice(n, 2 * n))}
 
 

@@ -27,8 +27,7 @@ from jaxtp.envs import targets as tg
 from jaxtp.validation import check_params_concrete
 
 
-@struct.dataclass
-class EnvParams:
+class EnvParams(struct.PyTreeNode):
     """Every constant of the appendix, defaults from the paper's Table 3.
 
     All fields but ``episode_steps`` are pytree leaves, so they may be traced or vmapped.
@@ -68,15 +67,14 @@ class EnvParams:
         return self
 
 
-@struct.dataclass
-class EnvState:
+class EnvState(struct.PyTreeNode):
     """Full (partly hidden) state of one episode. Shapes for a single episode."""
 
-    pos: chex.Array  # [2]
-    vel: chex.Array  # [2]
-    acc: chex.Array  # [2] hidden from the observation
+    pos: jax.Array  # [2]
+    vel: jax.Array  # [2]
+    acc: jax.Array  # [2] hidden from the observation
     target: tg.TargetMotion
-    time: chex.Array  # [] int32, steps taken so far
+    time: jax.Array  # [] int32, steps taken so far
 
 
 def rotation_matrix(rotation_deg) -> jax.Array:
@@ -145,7 +143,10 @@ def step(
     if not jnp.issubdtype(action.dtype, jnp.floating):
         raise ValueError(f"action must be a float array, got dtype {action.dtype}")
     k_x, k_v, k_a, k_obs = jax.random.split(key, 4)
-    noise = lambda k, std: std * jax.random.normal(k, (2,), jnp.float32)  # noqa: E731
+
+    def noise(k, std):
+        return std * jax.random.normal(k, (2,), jnp.float32)
+
     pos = jnp.clip(state.pos + params.dt * state.vel + noise(k_x, params.zeta_x), -params.x_max, params.x_max)
     vel = jnp.clip(state.vel + params.dt * state.acc + noise(k_v, params.zeta_v), -params.v_max, params.v_max)
     acc = params.kappa * rotate_control(action.astype(jnp.float32), params) + noise(k_a, params.zeta_a)

@@ -24,14 +24,13 @@ EVAL_SPEED = 0.5
 MIN_TRAIN_RADIUS = 0.1
 
 
-@struct.dataclass
-class TargetMotion:
+class TargetMotion(struct.PyTreeNode):
     """Circular target motion; every field may carry leading batch axes."""
 
-    center: chex.Array  # [2]
-    radius: chex.Array  # []
-    phase: chex.Array  # [] rad at step 0
-    omega: chex.Array  # [] rad/s, negative = clockwise
+    center: jax.Array  # [2]
+    radius: jax.Array  # []
+    phase: jax.Array  # [] rad at step 0
+    omega: jax.Array  # [] rad/s, negative = clockwise
 
 
 def stationary(position) -> TargetMotion:
@@ -41,7 +40,7 @@ def stationary(position) -> TargetMotion:
     return TargetMotion(center=position, radius=zero, phase=zero, omega=zero)
 
 
-def circular(radius, phase, speed, clockwise=True, center=(0.0, 0.0)) -> TargetMotion:
+def circular(radius, phase, speed, clockwise: bool | jax.Array = True, center=(0.0, 0.0)) -> TargetMotion:
     """A target on a circle about ``center`` at linear ``speed`` (units/s)."""
     radius = jnp.asarray(radius, jnp.float32)
     direction = jnp.where(jnp.asarray(clockwise), -1.0, 1.0)

@@ -45,7 +45,10 @@ def _cast(w: Array, dtype) -> Array:
 def _weights(params: dict):
     """``(wi, bi, wh, bh_n)``: per-gate tuples (gate order r, z, n) of ``[in, H]``, ``[H]`` and
     ``[H, H]`` arrays, and ``bh_n [H]`` (the cotangent structure of the custom VJP)."""
-    per_gate = lambda name: tuple(params[f"{name}_{g}"] for g in GATES)  # noqa: E731
+
+    def per_gate(name):
+        return tuple(params[f"{name}_{g}"] for g in GATES)
+
     return per_gate("input_kernel"), per_gate("input_bias"), per_gate("hidden_kernel"), params["hidden_bias_n"]
 
 
@@ -111,8 +114,13 @@ def _scan_bwd(dtype, res, d_hs):
         return carry, dx
 
     n_in1 = x1.shape[-1]
-    init = (jnp.zeros_like(h0), jnp.zeros((n_in1, 3 * H)), jnp.zeros((n_in1, H)), jnp.zeros((H, 3 * H)),
-            jnp.zeros_like(bh_n))
+    init = (
+        jnp.zeros_like(h0),
+        jnp.zeros((n_in1, 3 * H)),
+        jnp.zeros((n_in1, H)),
+        jnp.zeros((H, 3 * H)),
+        jnp.zeros_like(bh_n),
+    )
     (dh0, d_wi, d_wi_n, d_wh, d_bh_n), dx = jax.lax.scan(step, init, (d_hs, h_prev, x1, gates), reverse=True)
     d_wi1 = (d_wi[:, :H], d_wi[:, H : 2 * H], d_wi_n)  # the n columns of d_wi belong to hh_n, not a_n
     d_wh = tuple(d_wh[:, i * H : (i + 1) * H] for i in range(3))

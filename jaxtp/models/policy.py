@@ -8,6 +8,7 @@ carry: the default MLP (carry ``()``) and a GRU policy (the Table's other readin
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -68,7 +69,7 @@ def make_policy(arch: str, hidden: int) -> nn.Module:
     raise ValueError(f"policy arch must be 'mlp' or 'gru', got {arch!r}")
 
 
-def sample_action(key, mu, log_std, u_max: float, deterministic: bool):
+def sample_action(key, mu, log_std, u_max: float, deterministic: bool) -> jax.Array:
     """``clip(mu + exp(log_std) * eps, -u_max, u_max)`` (reparametrized), or ``mu``."""
     if deterministic:
         return mu
@@ -89,9 +90,9 @@ class PolicyController:
     def module(self) -> nn.Module:
         return make_policy(self.arch, self.hidden)
 
-    def init_carry(self, params):
+    def init_carry(self, params: Any) -> Any:
         return self.module.initialize_carry(())
 
-    def act(self, params, carry, obs, target, key):
+    def act(self, params: Any, carry: Any, obs: jax.Array, target: jax.Array, key: jax.Array) -> tuple[jax.Array, Any]:
         carry, (mu, log_std) = self.module.apply({"params": params}, carry, obs, target)
         return sample_action(key, mu, log_std, self.u_max, self.deterministic), carry

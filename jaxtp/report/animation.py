@@ -4,14 +4,18 @@ Pillow writer; no ffmpeg). Frames are every ``stride``-th step at a small dpi.""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from jaxtp.report import canvas
 from jaxtp.report.tables import write_csv
 
+if TYPE_CHECKING:
+    from jaxtp.evaluate import EvalResult
 
-def write_animation_csv(path, panels: dict[str, object], stride: int):
+
+def write_animation_csv(path, panels: dict[str, EvalResult], stride: int):
     """``panel,target,frame,step,x1,x2,target_x1,target_x2`` of the animated frames."""
     rows = []
     for label, result in panels.items():
@@ -23,7 +27,7 @@ def write_animation_csv(path, panels: dict[str, object], stride: int):
     return write_csv(path, ["panel", "target", "frame", "step", "x1", "x2", "target_x1", "target_x2"], rows)
 
 
-def save_reaching_gif(path, panels: dict[str, object], dt: float, stride: int = 4, fps: int = 12) -> Path:
+def save_reaching_gif(path, panels: dict[str, EvalResult], dt: float, stride: int = 4, fps: int = 12) -> Path:
     """One panel per ``EvalResult`` (title -> result): the 8 agents (dots with trails) and their
     targets (x) moving over time. Returns the path of the GIF."""
     from matplotlib.animation import PillowWriter

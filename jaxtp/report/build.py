@@ -1,6 +1,6 @@
 """Write the whole report directory from two runs::
 
-    <out>/report.md  results.json  figures/*.png, figures/reaching.gif  data/*.csv
+<out>/report.md  results.json  figures/*.png, figures/reaching.gif  data/*.csv
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxtp.report import animation, canvas, claims as cl, gamma_plot, learning_curves, lqr_states, markdown
-from jaxtp.report import predictions, trajectories
+from jaxtp.report import animation, canvas, gamma_plot, learning_curves, lqr_states, markdown, predictions, trajectories
+from jaxtp.report import claims as cl
 from jaxtp.report.data import ReportData, Settings, compute
 from jaxtp.report.runs_view import RunView
 from jaxtp.report.tables import ensure_out_dir
@@ -40,26 +40,39 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
     entries, csvs = [], []
 
     def add(name, title, caption, png, csv):
-        entries.append({"name": name, "title": title, "caption": caption, "path": f"figures/{Path(png).name}",
-                        "data": f"data/{Path(csv).name}" if csv else None})
+        entries.append(
+            {
+                "name": name,
+                "title": title,
+                "caption": caption,
+                "path": f"figures/{Path(png).name}",
+                "data": f"data/{Path(csv).name}" if csv else None,
+            }
+        )
         if csv:
             csvs.append(Path(csv))
 
     steps = env.episode_steps
-    add("eval_task", "The 8-target evaluation task",
+    add(
+        "eval_task",
+        "The 8-target evaluation task",
         "Paper: 'Eight equidistant targets (blue) are presented to the agent in sequence, starting from the center "
         "position (red) each time.'",
         trajectories.plot_eval_task(figs / "eval_task.png", float(env.dt), steps),
-        trajectories.write_eval_task_csv(dat / "eval_task.csv", float(env.dt), steps))
+        trajectories.write_eval_task_csv(dat / "eval_task.csv", float(env.dt), steps),
+    )
 
     metrics = {r: views[r].metrics for r in views}
     E = views["stationary"].config.episodes_per_iteration
-    add("learning_curves", "Learning curves",
+    add(
+        "learning_curves",
+        "Learning curves",
         "Paper: 'Model performance improves during learning. The transition model shows better predictions when "
         "the target is stationary. The policy closely approaches but never reaches the LQR baseline scores for both "
         "stationary (red dotted line) and moving targets (green dotted line).' Dash-dotted: the open-loop lower bound.",
         learning_curves.plot_learning_curves(figs / "learning_curves.png", metrics, data.lower_bound, E),
-        learning_curves.write_learning_csv(dat / "learning_curves.csv", metrics, data.lower_bound))
+        learning_curves.write_learning_csv(dat / "learning_curves.csv", metrics, data.lower_bound),
+    )
 
     ep = s.example_target
     g = s.perturb_gamma
@@ -67,20 +80,34 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
     for r in views:
         m, v = models[r], views[r]
         panels[r] = {"early": m.ar_early, "final": m.ar_final, f"final_gamma{g:g}": m.ar_perturbed}
-        titles = {"early": f"iteration {v.early_iteration} (early)", "final": f"iteration {v.final_iteration} (final)",
-                  f"final_gamma{g:g}": f"iteration {v.final_iteration}, episode at γ = {g:g}°"}
+        titles = {
+            "early": f"iteration {v.early_iteration} (early)",
+            "final": f"iteration {v.final_iteration} (final)",
+            f"final_gamma{g:g}": f"iteration {v.final_iteration}, episode at γ = {g:g}°",
+        }
         index = ep if r == "stationary" else 8 + ep  # the example target's episode of the own condition
         name = "predictions" if r == "stationary" else "predictions_moving"
         png = predictions.plot_predictions(
-            figs / f"{name}.png", name, panels[r], titles, index, float(env.dt),
+            figs / f"{name}.png",
+            name,
+            panels[r],
+            titles,
+            index,
+            float(env.dt),
             f"Trained on {r} targets, {r}-target episode {ep}: {v.config.ar_horizon} steps predicted "
-            f"after {v.config.warmup_steps} warm-up steps")
-        add(name, f"Auto-regressive predictions (model trained on {r} targets)",
+            f"after {v.config.warmup_steps} warm-up steps",
+        )
+        add(
+            name,
+            f"Auto-regressive predictions (model trained on {r} targets)",
             "Paper: 'Auto-regressive transition model predictions (blue to yellow) for 100 time steps over the true "
             "state development (green) are poor at the beginning of training (left), but can closely follow the true "
             "state development at the end of the training (center). Perturbing the action with a rotation angle "
             "γ = 60° induces a mismatch between state prediction and true trajectory (right).' Each panel's episode is "
-            "played by the policy of the same iteration.", png, None)
+            "played by the policy of the same iteration.",
+            png,
+            None,
+        )
     csv = predictions.write_predictions_csv(dat / "predictions.csv", panels, ep, float(env.dt))
     for e in entries[-2:]:
         e["data"] = f"data/{csv.name}"
@@ -89,48 +116,72 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
     rows = []
     for r, letters in (("stationary", "ABCD"), ("moving", "EFGH")):
         m, v = models[r], views[r]
-        rows.append((f"{r} targets", [
-            trajectories.Panel(letters[0], f"policy, iteration {v.early_iteration}", r, m.early[r]),
-            trajectories.Panel(letters[1], f"policy, iteration {v.final_iteration}", r, m.final[r]),
-            trajectories.Panel(letters[2], "LQR", r, data.lqr[r]),
-            trajectories.Panel(letters[3], f"LQR, γ = {g:g}°", r, data.lqr_perturbed[r]),
-        ]))
-    add("trajectories", "Trajectories of the 8-target task",
+        rows.append(
+            (
+                f"{r} targets",
+                [
+                    trajectories.Panel(letters[0], f"policy, iteration {v.early_iteration}", r, m.early[r]),
+                    trajectories.Panel(letters[1], f"policy, iteration {v.final_iteration}", r, m.final[r]),
+                    trajectories.Panel(letters[2], "LQR", r, data.lqr[r]),
+                    trajectories.Panel(letters[3], f"LQR, γ = {g:g}°", r, data.lqr_perturbed[r]),
+                ],
+            )
+        )
+    add(
+        "trajectories",
+        "Trajectories of the 8-target task",
         "Paper: 'Example trajectory plots from the evaluation task for stationary targets (top row) and moving "
         "targets (bottom row) show the improvement during learning from iteration 20 (A & E) to iteration 150 "
         "(B & F). The LQR baseline performs the target reaching optimally (C & G), but struggles when the control "
         "input u is rotated by γ = 60° (D & H).' Each row's policy was trained on that row's targets.",
         trajectories.plot_trajectory_grid(figs / "trajectories.png", rows),
-        trajectories.write_trajectories_csv(dat / "trajectories.csv", rows))
+        trajectories.write_trajectories_csv(dat / "trajectories.csv", rows),
+    )
 
-    curves = {"model trained on stationary targets": models["stationary"].sweep,
-              "model trained on moving targets": models["moving"].sweep,
-              "LQR": data.lqr_sweep, "lower bound (open-loop oracle)": data.lower_bound_sweep}
-    add("gamma_sweep", "J against the rotation γ",
+    curves = {
+        "model trained on stationary targets": models["stationary"].sweep,
+        "model trained on moving targets": models["moving"].sweep,
+        "LQR": data.lqr_sweep,
+        "lower bound (open-loop oracle)": data.lower_bound_sweep,
+    }
+    add(
+        "gamma_sweep",
+        "J against the rotation γ",
         "Paper: 'both models learned on stationary as well as moving targets perform close to the LQR under "
         "different perturbation conditions, but no model can reach the targets when the rotation becomes larger "
         "than γ = 90°.' The lower bound is optimized separately at every γ (it knows the rotation).",
         gamma_plot.plot_gamma_sweep(figs / "gamma_sweep.png", data.gammas, curves, fail_gamma=90.0),
-        gamma_plot.write_gamma_csv(dat / "gamma_sweep.csv", data.gammas, curves))
+        gamma_plot.write_gamma_csv(dat / "gamma_sweep.csv", data.gammas, curves),
+    )
 
     st = data.lqr_states
-    add("lqr_states", "LQR state evolution",
+    add(
+        "lqr_states",
+        "LQR state evolution",
         "Paper (appendix): 'State dynamics under LQR control show that initially, velocity is increased towards the "
         "target at the maximum rate, before it plateaus and declines at the same maximum rate. The tuned controller "
         f"only has minimal overshoot at the target position.' Measured overshoot: {st.overshoot_pct:.2f}% of the "
         f"distance ({st.overshoot:.3g} units).",
         lqr_states.plot_lqr_states(figs / "lqr_states.png", st, float(env.v_max), float(env.u_max)),
-        lqr_states.write_lqr_csv(dat / "lqr_states.csv", st))
+        lqr_states.write_lqr_csv(dat / "lqr_states.csv", st),
+    )
 
-    gif_panels = {f"stationary targets (trained on stationary), J = {float(models['stationary'].final['stationary'].J):.3f}":
-                  models["stationary"].final["stationary"],
-                  f"moving targets (trained on moving), J = {float(models['moving'].final['moving'].J):.3f}":
-                  models["moving"].final["moving"]}
-    add("reaching", "Animation: the final policies reaching the 8 targets",
+    final_s, final_m = models["stationary"].final["stationary"], models["moving"].final["moving"]
+    gif_panels = {
+        f"stationary targets (trained on stationary), J = {float(final_s.J):.3f}": final_s,
+        f"moving targets (trained on moving), J = {float(final_m.J):.3f}": final_m,
+    }
+    add(
+        "reaching",
+        "Animation: the final policies reaching the 8 targets",
         f"Every {s.gif_stride}th step of panels B and F of the trajectory figure.",
         animation.save_reaching_gif(figs / "reaching.gif", gif_panels, float(env.dt), s.gif_stride),
-        animation.write_animation_csv(dat / "reaching.csv", {"B": models["stationary"].final["stationary"],
-                                                             "F": models["moving"].final["moving"]}, s.gif_stride))
+        animation.write_animation_csv(
+            dat / "reaching.csv",
+            {"B": models["stationary"].final["stationary"], "F": models["moving"].final["moving"]},
+            s.gif_stride,
+        ),
+    )
     return entries, csvs
 
 
@@ -143,26 +194,42 @@ def _numbers(data: ReportData) -> dict:
     for r in data.views:
         m, v = data.models[r], data.views[r]
         out["policy"][f"trained_on_{r}"] = {
-            "early_iteration": v.early_iteration, "final_iteration": v.final_iteration,
-            "early": {c: J(m.early[c]) for c in m.early}, "final": {c: J(m.final[c]) for c in m.final},
+            "early_iteration": v.early_iteration,
+            "final_iteration": v.final_iteration,
+            "early": {c: J(m.early[c]) for c in m.early},
+            "final": {c: J(m.final[c]) for c in m.final},
             f"final_gamma{g:g}": {c: J(m.perturbed[c]) for c in m.perturbed},
-            "pred_mse": {k: {"1step": p.mse_1step, "ar": p.mse_ar} for k, p in
-                         (("early", m.ar_early), ("final", m.ar_final), (f"final_gamma{g:g}", m.ar_perturbed))},
+            "pred_mse": {
+                k: {"1step": p.mse_1step, "ar": p.mse_ar}
+                for k, p in (("early", m.ar_early), ("final", m.ar_final), (f"final_gamma{g:g}", m.ar_perturbed))
+            },
         }
-    out["lqr"] = {"gamma0": {c: J(data.lqr[c]) for c in data.lqr},
-                  f"gamma{g:g}": {c: J(data.lqr_perturbed[c]) for c in data.lqr_perturbed}}
-    out["lower_bound"] = {"gamma0": dict(data.lower_bound), "noise_free": True,
-                          "adam_steps": data.settings.open_loop_steps, "lr": data.settings.open_loop_lr}
+    out["lqr"] = {
+        "gamma0": {c: J(data.lqr[c]) for c in data.lqr},
+        f"gamma{g:g}": {c: J(data.lqr_perturbed[c]) for c in data.lqr_perturbed},
+    }
+    out["lower_bound"] = {
+        "gamma0": dict(data.lower_bound),
+        "noise_free": True,
+        "adam_steps": data.settings.open_loop_steps,
+        "lr": data.settings.open_loop_lr,
+    }
     sweeps = {f"trained_on_{r}": data.models[r].sweep for r in data.views}
     sweeps.update({"lqr": data.lqr_sweep, "lower_bound": data.lower_bound_sweep})
-    out["gamma_sweep"] = {"gammas_deg": np.asarray(data.gammas, np.float64).tolist(),
-                          **{k: {c: np.asarray(v[c]).mean(-1).tolist() for c in ("stationary", "moving")}
-                             for k, v in sweeps.items()}}
+    out["gamma_sweep"] = {
+        "gammas_deg": np.asarray(data.gammas, np.float64).tolist(),
+        **{k: {c: np.asarray(v[c]).mean(-1).tolist() for c in ("stationary", "moving")} for k, v in sweeps.items()},
+    }
     return out
 
 
-def build_report(out: Path, views: dict[str, RunView], settings: Settings = Settings(), preset: str | None = None,
-                 wall: dict[str, float] | None = None) -> dict:
+def build_report(
+    out: Path,
+    views: dict[str, RunView],
+    settings: Settings = Settings(),
+    preset: str | None = None,
+    wall: dict[str, float] | None = None,
+) -> dict:
     """Compute, draw and write the report into ``out``; returns the ``results.json`` dict."""
     t_start = time.time()
     out = ensure_out_dir(out)
@@ -183,11 +250,17 @@ def build_report(out: Path, views: dict[str, RunView], settings: Settings = Sett
         "lqr_state_evolution": data.lqr_states.to_json(),
         "overshoot_pct": data.lqr_states.overshoot_pct,
         "wall_times_s": wall_times,
-        "config": {"preset": preset, "runs": {r: {"path": str(v.path), "early_source": v.early_source,
-                                                  **v.config.to_dict()} for r, v in views.items()},
-                   "report_settings": dataclasses.asdict(settings)},
-        "figures": [{**e, "pixels": list(canvas.pixel_size(e["name"])) if e["name"] in canvas.FIGURE_SIZES else None}
-                    for e in entries],
+        "config": {
+            "preset": preset,
+            "runs": {
+                r: {"path": str(v.path), "early_source": v.early_source, **v.config.to_dict()} for r, v in views.items()
+            },
+            "report_settings": dataclasses.asdict(settings),
+        },
+        "figures": [
+            {**e, "pixels": list(canvas.pixel_size(e["name"])) if e["name"] in canvas.FIGURE_SIZES else None}
+            for e in entries
+        ],
     }
     generated = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     markdown.write_report(out / "report.md", data, claims, entries, csvs, wall_times, preset, generated)

@@ -8,6 +8,7 @@ are saved without ``bbox_inches="tight"``, so a PNG is exactly ``size_in * DPI``
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 DPI = 100
 
@@ -62,7 +63,9 @@ def new_figure(name: str):
     return figure_of_size(*FIGURE_SIZES[name])
 
 
-def figure_of_size(width: float, height: float, layout: str | None = "constrained"):
+def figure_of_size(
+    width: float, height: float, layout: Literal["constrained", "compressed", "tight"] | None = "constrained"
+):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -132,9 +132,18 @@ def compute(views: dict[str, RunView], settings: Settings) -> ReportData:
     lb_sweep = _get(open_loop.lower_bound_sweep(env, gammas, settings.open_loop_steps, settings.open_loop_lr))
     timings["lower_bound_s"] = time.time() - t0
     data = ReportData(
-        settings=settings, views=views, models=models, env=env, gammas=gammas, lqr=lqr,
-        lqr_perturbed=lqr_perturbed, lqr_sweep=lqr_sweep, lower_bound_sweep=lb_sweep, lower_bound={},
-        lqr_states=states, timings=timings,
+        settings=settings,
+        views=views,
+        models=models,
+        env=env,
+        gammas=gammas,
+        lqr=lqr,
+        lqr_perturbed=lqr_perturbed,
+        lqr_sweep=lqr_sweep,
+        lower_bound_sweep=lb_sweep,
+        lower_bound={},
+        lqr_states=states,
+        timings=timings,
     )
     i0 = data.gamma_index(0.0)
     data.lower_bound = {c: float(np.mean(lb_sweep[c][i0])) for c in ("stationary", "moving")}

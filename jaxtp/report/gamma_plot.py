@@ -30,7 +30,9 @@ def write_gamma_csv(path, gammas, curves: dict[str, dict]):
             for g, row in zip(np.asarray(gammas, np.float64), per):
                 rows.append([float(g), label, c, float(row.mean()), *row.tolist()])
     n = np.asarray(next(iter(curves.values()))["stationary"]).shape[-1]
-    return write_csv(path, ["gamma_deg", "controller", "condition", "J_mean", *[f"J_target{i}" for i in range(n)]], rows)
+    return write_csv(
+        path, ["gamma_deg", "controller", "condition", "J_mean", *[f"J_target{i}" for i in range(n)]], rows
+    )
 
 
 def write_sweep_csv(path, gammas, sweep: dict):

@@ -16,7 +16,7 @@ COLUMNS = ("pred_mse_1step", "pred_mse_ar", "J_stationary", "J_moving", "lqr_J_s
 def curves(rows: list[dict]) -> dict[str, np.ndarray]:
     """Columns of one run's metrics rows (sorted by iteration) as arrays."""
     rows = sorted(rows, key=lambda r: r["iteration"])
-    out = {"iteration": np.asarray([r["iteration"] for r in rows], np.int64)}
+    out: dict[str, np.ndarray] = {"iteration": np.asarray([r["iteration"] for r in rows], np.int64)}
     for c in COLUMNS:
         out[c] = np.asarray([float(r.get(c, np.nan)) for r in rows], np.float64)
     return out
@@ -28,25 +28,31 @@ def write_learning_csv(path, metrics: dict[str, list[dict]], lower_bound: dict[s
     for regime, run_rows in metrics.items():
         c = curves(run_rows)
         for k, it in enumerate(c["iteration"]):
-            rows.append([regime, int(it), *[c[name][k] for name in COLUMNS],
-                         lower_bound["stationary"], lower_bound["moving"]])
+            rows.append(
+                [regime, int(it), *[c[name][k] for name in COLUMNS], lower_bound["stationary"], lower_bound["moving"]]
+            )
     header = ["regime", "iteration", *COLUMNS, "lower_bound_stationary", "lower_bound_moving"]
     return write_csv(path, header, rows)
 
 
-REGIME_STYLE = {"stationary": dict(color=canvas.COLOURS["policy_stationary"]),
-                "moving": dict(color=canvas.COLOURS["policy_moving"])}
+REGIME_STYLE = {
+    "stationary": dict(color=canvas.COLOURS["policy_stationary"]),
+    "moving": dict(color=canvas.COLOURS["policy_moving"]),
+}
 
 
-def plot_learning_curves(path, metrics: dict[str, list[dict]], lower_bound: dict[str, float],
-                         episodes_per_iteration: int):
+def plot_learning_curves(
+    path, metrics: dict[str, list[dict]], lower_bound: dict[str, float], episodes_per_iteration: int
+):
     """Top: one-step and AR prediction MSE of both regimes (log scale). Bottom: J of the model
     trained on stationary (left) and on moving targets (right), evaluated on both target kinds."""
     fig = canvas.new_figure("learning_curves")
     axes = fig.subplots(2, 2)
     xlabel = canvas.iteration_label(episodes_per_iteration)
-    for ax, col, title in ((axes[0, 0], "pred_mse_1step", "one-step prediction MSE"),
-                           (axes[0, 1], "pred_mse_ar", "auto-regressive prediction MSE (100 steps)")):
+    for ax, col, title in (
+        (axes[0, 0], "pred_mse_1step", "one-step prediction MSE"),
+        (axes[0, 1], "pred_mse_ar", "auto-regressive prediction MSE (100 steps)"),
+    ):
         for regime, run_rows in metrics.items():
             c = curves(run_rows)
             ax.plot(c["iteration"], c[col], "-", lw=1.5, label=f"trained on {regime} targets", **REGIME_STYLE[regime])

@@ -46,9 +46,14 @@ class LQRStates:
 
     def to_json(self) -> dict:
         return {
-            "start": list(START), "goal": list(GOAL), "J": self.J, "overshoot": self.overshoot,
-            "overshoot_pct": self.overshoot_pct, "overshoot_axis": f"x{self.overshoot_axis + 1}",
-            "final_distance": self.final_distance, "peak_speed": self.peak_speed,
+            "start": list(START),
+            "goal": list(GOAL),
+            "J": self.J,
+            "overshoot": self.overshoot,
+            "overshoot_pct": self.overshoot_pct,
+            "overshoot_axis": f"x{self.overshoot_axis + 1}",
+            "final_distance": self.final_distance,
+            "peak_speed": self.peak_speed,
         }
 
 
@@ -66,13 +71,21 @@ def lqr_state_evolution(env_params: plane.EnvParams) -> LQRStates:
     env = env_params.noise_free().replace(rotation_deg=0.0)
     state = plane.init_state(jnp.asarray(START), tg.stationary(jnp.asarray(GOAL)))
     K = LQRController.params(float(env.kappa))
-    traj = jax.device_get(jax.jit(rollout, static_argnums=1)(jax.random.PRNGKey(0), LQRController(float(env.u_max)), K, env, state))
+    traj = jax.device_get(
+        jax.jit(rollout, static_argnums=1)(jax.random.PRNGKey(0), LQRController(float(env.u_max)), K, env, state)
+    )
     units, pct = overshoot(traj.pos, START, GOAL)
     axis = int(np.argmax(units))
     return LQRStates(
-        dt=float(env.dt), pos=np.asarray(traj.pos), vel=np.asarray(traj.vel), action=np.asarray(traj.action),
-        J=float(cost_J(traj, env.dt)), overshoot=float(units[axis]), overshoot_pct=float(pct[axis]),
-        overshoot_axis=axis, final_distance=float(np.linalg.norm(traj.pos[-1] - np.asarray(GOAL))),
+        dt=float(env.dt),
+        pos=np.asarray(traj.pos),
+        vel=np.asarray(traj.vel),
+        action=np.asarray(traj.action),
+        J=float(cost_J(traj, env.dt)),
+        overshoot=float(units[axis]),
+        overshoot_pct=float(pct[axis]),
+        overshoot_axis=axis,
+        final_distance=float(np.linalg.norm(traj.pos[-1] - np.asarray(GOAL))),
         v_max=float(env.v_max),
     )
 
@@ -100,9 +113,14 @@ def plot_lqr_states(path, s: LQRStates, v_max: float, u_max: float):
         ax.axhline(-bound, color="0.5", ls=":", lw=1)
     i = s.overshoot_axis
     k = int(np.argmax(np.sign(GOAL[i] - START[i]) * (s.pos[:, i] - GOAL[i])))
-    ax_p.annotate(f"overshoot {s.overshoot:.4f} units ({s.overshoot_pct:.2f}% of the distance)",
-                  xy=(t[k], s.pos[k, i]), xytext=(0.45, 0.62), textcoords="axes fraction", fontsize="small",
-                  arrowprops=dict(arrowstyle="->", lw=0.8))
+    ax_p.annotate(
+        f"overshoot {s.overshoot:.4f} units ({s.overshoot_pct:.2f}% of the distance)",
+        xy=(t[k], s.pos[k, i]),
+        xytext=(0.45, 0.62),
+        textcoords="axes fraction",
+        fontsize="small",
+        arrowprops=dict(arrowstyle="->", lw=0.8),
+    )
     ax_p.set_ylabel("position [units]")
     ax_v.set_ylabel("velocity [units/s]")
     ax_u.set_ylabel("control u [1]")

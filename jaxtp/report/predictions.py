@@ -58,13 +58,20 @@ def write_predictions_csv(path, panels: dict[str, dict[str, ARPrediction]], epis
                 k = t - p.warmup
                 pred = p.preds[k, episode].tolist() if k >= 0 else [""] * 4
                 rows.append([regime, panel, t, t * dt, *true, *pred])
-    header = ["regime", "panel", "step", "t_s", *[f"true_{n}" for n in canvas.STATE_NAMES],
-              *[f"pred_{n}" for n in canvas.STATE_NAMES]]
+    header = [
+        "regime",
+        "panel",
+        "step",
+        "t_s",
+        *[f"true_{n}" for n in canvas.STATE_NAMES],
+        *[f"pred_{n}" for n in canvas.STATE_NAMES],
+    ]
     return write_csv(path, header, rows)
 
 
-def plot_predictions(path, name: str, panels: dict[str, ARPrediction], titles: dict[str, str], episode: int,
-                     dt: float, suptitle: str):
+def plot_predictions(
+    path, name: str, panels: dict[str, ARPrediction], titles: dict[str, str], episode: int, dt: float, suptitle: str
+):
     """Rows = the four state variables, columns = ``panels`` (label -> prediction)."""
     from matplotlib import cm
     from matplotlib.colors import Normalize
@@ -81,14 +88,28 @@ def plot_predictions(path, name: str, panels: dict[str, ARPrediction], titles: d
         for i in range(4):
             ax = axes[i, j]
             ax.axvspan(0, (p.warmup - 1) * dt, color="0.92", lw=0)
-            ax.plot(t_true, p.obs[episode, : p.warmup + horizon, i], color=canvas.COLOURS["truth"], lw=2.2,
-                    label="true state")
-            ax.scatter(t_pred, p.preds[:, episode, i], c=np.arange(horizon), cmap="viridis", norm=norm, s=6,
-                       zorder=3, label="AR prediction (blue → yellow)")
+            ax.plot(
+                t_true,
+                p.obs[episode, : p.warmup + horizon, i],
+                color=canvas.COLOURS["truth"],
+                lw=2.2,
+                label="true state",
+            )
+            ax.scatter(
+                t_pred,
+                p.preds[:, episode, i],
+                c=np.arange(horizon),
+                cmap="viridis",
+                norm=norm,
+                s=6,
+                zorder=3,
+                label="AR prediction (blue → yellow)",
+            )
             if i == 0:
                 err = np.mean((p.preds[:, episode] - p.obs[episode, p.warmup : p.warmup + horizon]) ** 2)
-                ax.set_title(f"{titles[label]}\nAR MSE this episode {err:.3g}, all 16: {p.mse_ar:.3g}",
-                             fontsize="medium")
+                ax.set_title(
+                    f"{titles[label]}\nAR MSE this episode {err:.3g}, all 16: {p.mse_ar:.3g}", fontsize="medium"
+                )
             if j == 0:
                 ax.set_ylabel(canvas.STATE_LABELS[i])
             if i == 3:

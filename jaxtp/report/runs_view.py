@@ -122,5 +122,8 @@ def load_view(run_dir: Path, name: str) -> RunView:
 
 def load_views(root: Path | None = None, dirs: dict[str, Path] | None = None) -> dict[str, RunView]:
     """Both runs, from a reproduction folder ``root`` or explicit ``dirs``."""
-    dirs = dirs if dirs is not None else run_dirs(root)
+    if dirs is None:
+        if root is None:
+            raise ValueError("load_views needs a reproduction folder (root) or the run directories (dirs)")
+        dirs = run_dirs(root)
     return {name: load_view(dirs[name], name) for name in REGIMES}

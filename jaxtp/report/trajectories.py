@@ -6,7 +6,7 @@ evaluation scripts' one-row ``trajectories.png``."""
 from __future__ import annotations
 
 import dataclasses
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -16,13 +16,16 @@ from jaxtp.envs import targets as tg
 from jaxtp.report import canvas
 from jaxtp.report.tables import write_csv
 
+if TYPE_CHECKING:
+    from jaxtp.evaluate import EvalResult
+
 
 @dataclasses.dataclass
 class Panel:
     letter: str  # "A" .. "H"
     title: str
     condition: str  # "stationary" | "moving"
-    result: object  # jaxtp.evaluate.EvalResult (numpy leaves)
+    result: EvalResult  # numpy leaves
 
 
 def _draw_episodes(ax, result, limit: float):
@@ -62,13 +65,17 @@ def plot_trajectory_grid(path, rows: list[tuple[str, list[Panel]]], limit: float
         axes[0, 0].plot([], [], "o", color="tab:red", label="start")[0],
     ]
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize="small")
-    fig.get_layout_engine().set(rect=(0, 0.05, 1, 0.95))
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    engine = fig.get_layout_engine()
+    if isinstance(engine, ConstrainedLayoutEngine):  # (canvas figures use the constrained layout)
+        engine.set(rect=(0, 0.05, 1, 0.95))
     if suptitle:
         fig.suptitle(suptitle)
     return canvas.save_png(fig, path)
 
 
-def plot_trajectories(path, results: Mapping[str, object], title: str | None = None, limit: float = 1.0):
+def plot_trajectories(path, results: Mapping[str, EvalResult], title: str | None = None, limit: float = 1.0):
     """One panel per ``EvalResult`` in ``results`` (label -> result): the true positions of
     every episode (solid), the target's path (dotted) and its final position (x). PNG."""
     n = max(len(results), 1)
@@ -95,8 +102,19 @@ def write_trajectories_csv(path, rows: list[tuple[str, list[Panel]]]):
             target = np.asarray(panel.result.traj.target, np.float64)
             for i in range(pos.shape[0]):
                 for t in range(pos.shape[1]):
-                    out.append([panel.letter, panel.title, panel.condition, i, t, pos[i, t, 0], pos[i, t, 1],
-                                target[i, t, 0], target[i, t, 1]])
+                    out.append(
+                        [
+                            panel.letter,
+                            panel.title,
+                            panel.condition,
+                            i,
+                            t,
+                            pos[i, t, 0],
+                            pos[i, t, 1],
+                            target[i, t, 0],
+                            target[i, t, 1],
+                        ]
+                    )
     return write_csv(path, ["panel", "title", "condition", "target", "step", "x1", "x2", "target_x1", "target_x2"], out)
 
 
@@ -108,13 +126,18 @@ def plot_eval_task(path, dt: float, steps: int):
     still = tg.target_at(tg.eval_targets(False), 0, dt)
     moving = tg.eval_targets(True)
     theta = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(tg.EVAL_RADIUS * np.cos(theta), tg.EVAL_RADIUS * np.sin(theta), "--", color="0.6", lw=1,
-            label=f"moving targets' path; arrows: initial\nvelocity (clockwise, {tg.EVAL_SPEED:g} units/s)")
+    ax.plot(
+        tg.EVAL_RADIUS * np.cos(theta),
+        tg.EVAL_RADIUS * np.sin(theta),
+        "--",
+        color="0.6",
+        lw=1,
+        label=f"moving targets' path; arrows: initial\nvelocity (clockwise, {tg.EVAL_SPEED:g} units/s)",
+    )
     p0 = np.asarray(still)[:, :2]
     v0 = np.asarray(tg.target_at(moving, 0, dt))[:, 2:]  # initial velocities (clockwise tangents)
     for i in range(p0.shape[0]):
-        ax.annotate("", xy=p0[i] + 0.4 * v0[i], xytext=p0[i],
-                    arrowprops=dict(arrowstyle="->", color="0.4", lw=1.0))
+        ax.annotate("", xy=p0[i] + 0.4 * v0[i], xytext=p0[i], arrowprops=dict(arrowstyle="->", color="0.4", lw=1.0))
     ax.plot(p0[:, 0], p0[:, 1], "o", color="tab:blue", ms=9, label="targets (start positions)")
     for i, (x, y) in enumerate(p0):
         ax.text(x * 1.2, y * 1.2, f"{i}", ha="center", va="center", fontsize="small")

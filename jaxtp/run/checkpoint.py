@@ -195,8 +195,9 @@ def restore(path: Path, template: Any) -> tuple[Any, dict]:
     return _decode(path, template, blob), manifest
 
 
-def restore_latest(ckpt_dir: Path, template: Any, check: Callable[[dict], None] | None = None
-                   ) -> tuple[Any, dict, Path]:
+def restore_latest(
+    ckpt_dir: Path, template: Any, check: Callable[[dict], None] | None = None
+) -> tuple[Any, dict, Path]:
     """The newest valid checkpoint; damaged newer ones are skipped with a ``CheckpointWarning``.
 
     ``check(manifest)`` runs on the chosen checkpoint's manifest before its state is read; its

@@ -54,8 +54,9 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def save_config(run_dir: Path, cfg: TrainConfig, n_seeds: int) -> None:
-    atomic_write_text(Path(run_dir) / "config.json",
-                      json.dumps({"config": cfg.to_dict(), "seeds": max(n_seeds, 1)}, indent=2))
+    atomic_write_text(
+        Path(run_dir) / "config.json", json.dumps({"config": cfg.to_dict(), "seeds": max(n_seeds, 1)}, indent=2)
+    )
 
 
 def load_config(run_dir: Path) -> tuple[TrainConfig, int]:

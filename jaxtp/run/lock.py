@@ -57,6 +57,8 @@ class RunLock:
 
     def _acquire_flock(self) -> bool:
         """True when held; False when flock is unsupported here; raises when another holds it."""
+        if fcntl is None:
+            return False
         for _ in range(10):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
