@@ -36,9 +36,11 @@ def train_main():
 @pytest.mark.slow
 def test_tiny_two_iterations_json_and_files(tmp_path):
     out = tmp_path / "run"
-    proc = _run("--preset", "tiny", "--iterations", "2", "--out", str(out), "--json", "--no-progress")
+    proc = _run("--preset", "tiny", "--iterations", "2", "--out", str(out), "--json", "--json-progress")
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.count("\n") == 1  # stdout is exactly one JSON object
+    progress = [json.loads(line) for line in proc.stderr.splitlines() if line.startswith("{")]
+    assert [p["iteration"] for p in progress] == [1, 2]  # --json-progress: one object per iteration
     printed = json.loads(proc.stdout)
     assert set(printed) == FINAL
     assert printed["iterations"] == 2 and printed["wall_s"] > 0
@@ -50,6 +52,7 @@ def test_tiny_two_iterations_json_and_files(tmp_path):
         rows = list(csv.DictReader(f))
     assert [int(r["iteration"]) for r in rows] == [1, 2]
     assert float(rows[-1]["J_stationary"]) == printed["J_stationary"]
+    assert [float(r["J_stationary"]) for r in rows] == [p["J_stationary"] for p in progress]
     assert {"transition_loss", "policy_loss", "pred_mse_1step", "pred_mse_ar", "wall_s"} <= set(rows[0])
     ckpts = sorted(p.name for p in (out / "checkpoints").iterdir() if p.name.startswith("ckpt_"))
     assert ckpts and ckpts[-1] == "ckpt_000002"
