@@ -19,6 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -26,8 +27,9 @@ from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main
 from jaxtp.config import PRESETS, TrainConfig, parse_overrides, preset
 from jaxtp.validation import ConfigError
 
-# Cheaper report settings for the test preset (the open-loop lower bound is the costly part).
-REPORT_SETTINGS = {"tiny": dict(open_loop_steps=100)}
+# Cheaper report settings for the test preset (the optimum's LPs and the receding-horizon planner are the
+# costly part): the optimum only at gamma 0, a shorter planner.
+REPORT_SETTINGS: dict[str, dict[str, Any]] = {"tiny": dict(bound_gamma_step=0.0, bound_at_perturb=False, rh_iters=20)}
 
 
 def build_parser() -> ArgumentParser:
@@ -45,7 +47,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress lines while training")
     # Hidden knobs for tests and experiments.
     p.add_argument("--override", action="append", default=[], metavar="FIELD=VALUE", help=argparse.SUPPRESS)
-    p.add_argument("--open-loop-steps", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--rh-iters", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--gamma-step", type=float, default=None, help=argparse.SUPPRESS)
     add_debug_flag(p)
     return p
@@ -118,8 +120,8 @@ def main(argv=None) -> int:
     name = args.preset or "paper"
     overrides = parse_overrides(args.override)
     settings_kw = dict(REPORT_SETTINGS.get(name, {}))
-    if args.open_loop_steps is not None:
-        settings_kw["open_loop_steps"] = args.open_loop_steps
+    if args.rh_iters is not None:
+        settings_kw["rh_iters"] = args.rh_iters
     if args.gamma_step is not None:
         settings_kw["gamma_step"] = args.gamma_step
 

@@ -1,5 +1,5 @@
-"""The open-loop lower bound (jaxtp.baselines.open_loop): a plan-playing Controller, and plans
-optimized through the true noise-free dynamics that beat the LQR inside the control box."""
+"""The Adam open-loop optimizer (jaxtp.baselines.open_loop, an achieved J, not a bound): a plan-playing
+Controller, and plans optimized through the true noise-free dynamics that beat the LQR inside the control box."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def test_plan_actions_stay_strictly_inside_the_box():
     np.testing.assert_allclose(u[0, 1], 0.0)
 
 
-def test_lower_bound_beats_the_lqr_on_stationary_targets(stationary_plans, lqr_eval_nf):
+def test_optimized_plans_beat_the_lqr_on_stationary_targets(stationary_plans, lqr_eval_nf):
     lqr_J = np.asarray(lqr_eval_nf["stationary"].J_per_target)
     J = np.asarray(stationary_plans.J)
     assert J.shape == (8,) and np.all(np.isfinite(J))
@@ -72,7 +72,7 @@ def test_sweep_optimizes_per_gamma_so_rotations_do_not_defeat_it(params, lqr_swe
     """The oracle knows gamma: at +-90 degrees its J stays near its gamma = 0 value while the
     LQR's grows several-fold; the sweep has gamma_sweep's layout."""
     gammas, lqr = lqr_sweep_nf  # (-90, -60, 0, 60, 90)
-    lb = jax.device_get(ol.lower_bound_sweep(params, gammas, n_steps=40))
+    lb = jax.device_get(ol.optimize_sweep(params, gammas, n_steps=40))
     assert lb["stationary"].shape == lb["moving"].shape == (len(gammas), 8)
     lb_mean = {c: np.asarray(lb[c]).mean(-1) for c in ("stationary", "moving")}
     lqr_mean = {c: np.asarray(lqr[c]).mean(-1) for c in ("stationary", "moving")}
@@ -86,4 +86,6 @@ def test_sweep_optimizes_per_gamma_so_rotations_do_not_defeat_it(params, lqr_swe
 @pytest.mark.parametrize("n_steps, lr", [(0, 0.05), (-3, 0.05), (True, 0.05), (10, 0.0), (10, -1.0)])
 def test_bad_optimizer_settings_are_refused(nf_params, n_steps, lr):
     with pytest.raises(ValueError):
-        ol.lower_bound(nf_params, n_steps=n_steps, lr=lr)
+        ol.optimize_eval_task(nf_params, n_steps=n_steps, lr=lr)
+    with pytest.raises(ValueError):
+        ol.refine_plans(nf_params, ev.eval_states(False), jnp.zeros((8, nf_params.episode_steps, 2)), n_steps, lr)

@@ -85,8 +85,8 @@ def reproduced(tmp_path_factory, jax_env):
             "--no-progress",
             "--override",
             f"iterations={ITERATIONS}",
-            "--open-loop-steps",
-            "30",
+            "--rh-iters",
+            "5",
         ],
         jax_env,
     )
@@ -162,7 +162,9 @@ def test_results_json_has_finite_numbers_for_every_claim(results):
         assert c["measured"], c["id"]
         assert all(_finite(v) for v in c["measured"].values()), c
     for cond in ("stationary", "moving"):
-        assert _finite(results["lower_bound"]["gamma0"][cond])
+        assert _finite(results["optimum"]["gamma0"]["lower_bound"][cond])
+        assert results["optimum"]["gamma0"]["lower_bound"][cond] <= results["optimum"]["gamma0"]["achieved"][cond]
+        assert _finite(results["receding_horizon"]["with_noise"][cond][0])
         assert _finite(results["lqr"]["gamma0"][cond]["J"])
     assert _finite(results["overshoot_pct"])
     assert all(_finite(v) for v in results["wall_times_s"].values())
@@ -179,7 +181,7 @@ def test_numbers_agree_with_the_runs_and_the_verdicts_with_the_numbers(reproduce
         assert (pol["early_iteration"], pol["final_iteration"]) == (1, ITERATIONS)
         for cond in ("stationary", "moving"):
             assert pol["final"][cond]["J"] == pytest.approx(float(last[f"J_{cond}"]), rel=1e-5)
-            assert results["lower_bound"]["gamma0"][cond] < results["lqr"]["gamma0"][cond]["J"]
+            assert results["optimum"]["gamma0"]["achieved"][cond] < results["lqr"]["gamma0"][cond]["J"]
         assert pol["pred_mse"]["final"]["ar"] == pytest.approx(float(last["pred_mse_ar"]), rel=1e-4)
     by_id = {c["id"]: c for c in results["claims"]}
     for cond in ("stationary", "moving"):
@@ -214,7 +216,7 @@ def test_from_regenerates_the_report_without_training(reproduced, results, jax_e
     for gone in ("report.md", "results.json"):
         (out / gone).unlink()
     shutil.rmtree(out / "figures")
-    proc, seconds = _run(["--from", str(out), "--open-loop-steps", "30", "--preset", "tiny"], jax_env)
+    proc, seconds = _run(["--from", str(out), "--rh-iters", "5", "--preset", "tiny"], jax_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "training" not in proc.stderr
     after = {p: p.stat().st_mtime_ns for p in runs.rglob("*") if p.is_file()}

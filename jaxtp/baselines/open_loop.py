@@ -1,18 +1,19 @@
-"""A lower bound on J: the 200 actions of each evaluation episode optimized directly through the
-true, noise-free dynamics (an oracle that knows the environment, the target's whole future and
-the rotation gamma).
+"""The best J Adam finds for each evaluation episode: its 200 actions optimized directly through
+the true, noise-free dynamics (an oracle that knows the environment, the target's whole future and
+the rotation gamma). An ACHIEVED J (an upper bound on the open-loop optimum), not a lower bound:
+the certified lower bound is ``jaxtp.baselines.optimum`` (a linear program).
 
 Each episode's plan is an unconstrained sequence ``z [T, 2]`` mapped into the control box by
 ``u = u_max * tanh(z)``; the loss is the episode's J computed by ``jaxtp.rollout`` on the
 noise-free environment with ``OpenLoopController`` playing the plan. Adam (optax) runs
 ``n_steps`` steps in one ``lax.scan``, vmapped over the episodes (and over gamma for a sweep),
-all in one jitted program; the best iterate of each episode is kept.
+all in one jitted program; the best iterate of each episode is kept. The warm start is the LQR
+that undoes the rotation (``optimize_eval_task``, ``optimize_sweep``) or given plans (``refine_plans``).
 
 The J-surface is only piecewise smooth: the environment clips position, velocity and
 acceleration (zero gradient while a bound is active) and the distance ``|pos - target|`` has a
-kink at 0. Gradient descent therefore finds a good local optimum, not a certified global one:
-"lower bound" means the best J we found any controller to reach with full knowledge, which no
-feedback controller observing the noisy state can be expected to beat by much.
+kink at 0. Gradient descent therefore finds a good local optimum, not a certified global one
+(at gamma = 0 it ends ~9 % above the certified bound on stationary targets).
 """
 
 from __future__ import annotations
@@ -97,11 +98,15 @@ def lqr_plan(env_params: plane.EnvParams, state: plane.EnvState, K: jax.Array) -
 
 
 def _optimize_one(env_params: plane.EnvParams, state: plane.EnvState, K, n_steps: int, lr):
-    """Adam on one episode's plan; returns ``(best_z [T, 2], best_J [], J_curve [n_steps])``."""
+    """Adam on one episode's plan from the LQR warm start; ``(best_z [T, 2], best_J [], J_curve [n_steps])``."""
+    return _adam(env_params, state, lqr_plan(env_params, state, K), n_steps, lr)
+
+
+def _adam(env_params: plane.EnvParams, state: plane.EnvState, z0: jax.Array, n_steps: int, lr):
+    """Adam on one episode's plan from ``z0 [T, 2]``; returns ``(best_z [T, 2], best_J [], J_curve [n_steps])``."""
     # Adam with a warm-up (the first steps of a warm-started plan must be small) and a cosine decay.
     shape = optax.warmup_cosine_decay_schedule(0.0, 1.0, max(n_steps // 10, 1), n_steps, 0.05)
     tx = optax.chain(optax.scale_by_adam(), optax.scale_by_learning_rate(lambda count: lr * shape(count)))
-    z0 = lqr_plan(env_params, state, K)
     loss_and_grad = jax.value_and_grad(episode_cost)
 
     def step(carry, _):
@@ -152,6 +157,21 @@ def optimize_episodes(
     return _optimize_jit(env_params, states, _gain(env_params), n_steps, lr)
 
 
+@functools.partial(jax.jit, static_argnames=("n_steps",))
+def _refine_jit(env_params, states, plans, n_steps, lr):
+    z0 = jnp.arctanh(jnp.clip(plans / env_params.u_max, -WARM_START_SHRINK, WARM_START_SHRINK))
+    z, J, curve = jax.vmap(_adam, in_axes=(None, 0, 0, None, None))(env_params, states, z0, n_steps, lr)
+    return OpenLoopResult(actions=plan_actions(z, env_params.u_max), J=J, J_curve=jnp.swapaxes(curve, 0, 1))
+
+
+def refine_plans(
+    env_params: plane.EnvParams, states: plane.EnvState, plans: jax.Array, n_steps: int, lr: float
+) -> OpenLoopResult:
+    """Adam from given plans ``[N, T, 2]`` (inside the box) for episodes ``states [N]``, noise-free."""
+    _check(n_steps, lr)
+    return _refine_jit(env_params.noise_free(), states, plans, n_steps, lr)
+
+
 def _both_states() -> plane.EnvState:
     """The 16 evaluation episodes: 8 stationary, then 8 moving."""
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), eval_states(False), eval_states(True))
@@ -169,15 +189,15 @@ def _split(result: OpenLoopResult) -> dict[str, OpenLoopResult]:
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps",))
-def _lower_bound_jit(env_params, K, n_steps, lr):
+def _eval_task_jit(env_params, K, n_steps, lr):
     return _split(_optimize(env_params, _both_states(), K, n_steps, lr))
 
 
-def lower_bound(env_params: plane.EnvParams, n_steps: int = DEFAULT_STEPS, lr: float = DEFAULT_LR) -> dict:
+def optimize_eval_task(env_params: plane.EnvParams, n_steps: int = DEFAULT_STEPS, lr: float = DEFAULT_LR) -> dict:
     """The 8-target task at ``env_params.rotation_deg``: ``{"stationary": OpenLoopResult [8],
-    "moving": OpenLoopResult [8]}``; the mean of ``J`` is the lower bound of the mean J."""
+    "moving": OpenLoopResult [8]}``; each ``J`` is achieved (an upper bound on that episode's optimum)."""
     _check(n_steps, lr)
-    return _lower_bound_jit(env_params, _gain(env_params), n_steps, lr)
+    return _eval_task_jit(env_params, _gain(env_params), n_steps, lr)
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps",))
@@ -189,7 +209,7 @@ def _sweep_jit(env_params, gammas, K, n_steps, lr):
     return jax.vmap(at)(gammas)
 
 
-def lower_bound_sweep(
+def optimize_sweep(
     env_params: plane.EnvParams, gammas_deg, n_steps: int = DEFAULT_STEPS, lr: float = DEFAULT_LR
 ) -> dict[str, jax.Array]:
     """J per target of plans optimized separately at every rotation in ``gammas_deg [G]``

@@ -2,7 +2,8 @@
 files: one small module per job.
 
 - ``runs_view``: the two training runs read back (final and early states, metrics);
-- ``data``: every number the report shows (evaluations, predictions, sweeps, lower bound);
+- ``data``: every number the report shows (evaluations, predictions, sweeps);
+- ``optimum_numbers``: the open-loop optimum's certified bound and achieved J, the receding-horizon planner;
 - ``claims``: the paper's claims decided from those numbers;
 - ``learning_curves``, ``predictions``, ``trajectories``, ``gamma_plot``, ``lqr_states``,
   ``animation``: one figure (and the CSV behind it) each; ``canvas``: shared figure plumbing;

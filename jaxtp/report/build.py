@@ -63,15 +63,23 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
     )
 
     metrics = {r: views[r].metrics for r in views}
+    opt = data.optimum
+    refs = {
+        "optimum_lower_bound": opt.mean("lower_bound", 0.0),
+        "optimum_achieved": opt.mean("achieved", 0.0),
+        "receding_horizon": opt.mean("rh_noisy", 0.0),
+    }
     E = views["stationary"].config.episodes_per_iteration
     add(
         "learning_curves",
         "Learning curves",
         "Paper: 'Model performance improves during learning. The transition model shows better predictions when "
         "the target is stationary. The policy closely approaches but never reaches the LQR baseline scores for both "
-        "stationary (red dotted line) and moving targets (green dotted line).' Dash-dotted: the open-loop lower bound.",
-        learning_curves.plot_learning_curves(figs / "learning_curves.png", metrics, data.lower_bound, E),
-        learning_curves.write_learning_csv(dat / "learning_curves.csv", metrics, data.lower_bound),
+        "stationary (red dotted line) and moving targets (green dotted line).' Dash-dotted: the certified lower "
+        "bound on the open-loop optimum of J (noise-free); dashed: the perfect-model receding-horizon planner "
+        "(r = 20, the task's noise).",
+        learning_curves.plot_learning_curves(figs / "learning_curves.png", metrics, refs, E),
+        learning_curves.write_learning_csv(dat / "learning_curves.csv", metrics, refs),
     )
 
     ep = s.example_target
@@ -142,14 +150,18 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
         "model trained on stationary targets": models["stationary"].sweep,
         "model trained on moving targets": models["moving"].sweep,
         "LQR": data.lqr_sweep,
-        "lower bound (open-loop oracle)": data.lower_bound_sweep,
+        gamma_plot.RECEDING_HORIZON: {**opt.sweep("rh_noisy"), "gammas": opt.gammas},
+        gamma_plot.OPTIMUM_BOUND: {**opt.sweep("lower_bound"), "gammas": opt.gammas},
+        gamma_plot.OPTIMUM_ACHIEVED: {**opt.sweep("achieved"), "gammas": opt.gammas},
     }
     add(
         "gamma_sweep",
         "J against the rotation γ",
         "Paper: 'both models learned on stationary as well as moving targets perform close to the LQR under "
         "different perturbation conditions, but no model can reach the targets when the rotation becomes larger "
-        "than γ = 90°.' The lower bound is optimized separately at every γ (it knows the rotation).",
+        "than γ = 90°.' The open-loop optimum (bracketed by a certified lower bound and an achieved J, "
+        "noise-free) and the receding-horizon planner (with the task's noise) know the rotation; they are "
+        f"computed at γ = {', '.join(f'{g:g}' for g in opt.gammas)}°.",
         gamma_plot.plot_gamma_sweep(figs / "gamma_sweep.png", data.gammas, curves, fail_gamma=90.0),
         gamma_plot.write_gamma_csv(dat / "gamma_sweep.csv", data.gammas, curves),
     )
@@ -189,7 +201,7 @@ def _numbers(data: ReportData) -> dict:
     def J(res):
         return {"J": float(np.asarray(res.J)), "J_per_target": np.asarray(res.J_per_target).tolist()}
 
-    out = {"policy": {}, "lqr": {}, "lower_bound": {}}
+    out = {"policy": {}, "lqr": {}, "optimum": {}}
     g = data.settings.perturb_gamma
     for r in data.views:
         m, v = data.models[r], data.views[r]
@@ -208,14 +220,27 @@ def _numbers(data: ReportData) -> dict:
         "gamma0": {c: J(data.lqr[c]) for c in data.lqr},
         f"gamma{g:g}": {c: J(data.lqr_perturbed[c]) for c in data.lqr_perturbed},
     }
-    out["lower_bound"] = {
-        "gamma0": dict(data.lower_bound),
+    opt = data.optimum
+    out["optimum"] = {
+        "gammas_deg": np.asarray(opt.gammas, np.float64).tolist(),
         "noise_free": True,
-        "adam_steps": data.settings.open_loop_steps,
-        "lr": data.settings.open_loop_lr,
+        **{f: {c: opt.sweep(f)[c].tolist() for c in ("stationary", "moving")} for f in ("lower_bound", "achieved")},
+        "gamma0": {"lower_bound": opt.mean("lower_bound", 0.0), "achieved": opt.mean("achieved", 0.0)},
+        "checks": {
+            "realizable_of_8": {c: v.tolist() for c, v in opt.realizable.items()},
+            "wall_above_lp_of_8": {c: v.tolist() for c, v in opt.wall_above_lp.items()},
+        },
+    }
+    out["receding_horizon"] = {
+        "gammas_deg": np.asarray(opt.gammas, np.float64).tolist(),
+        "horizon": 20,
+        "iterations": data.settings.rh_iters,
+        "with_noise": {c: opt.sweep("rh_noisy")[c].mean(-1).tolist() for c in ("stationary", "moving")},
+        "noise_free": {c: opt.sweep("rh_noise_free")[c].mean(-1).tolist() for c in ("stationary", "moving")},
+        "noise_free_note": "computed at gamma 0 and the perturbation angle only (null elsewhere)",
     }
     sweeps = {f"trained_on_{r}": data.models[r].sweep for r in data.views}
-    sweeps.update({"lqr": data.lqr_sweep, "lower_bound": data.lower_bound_sweep})
+    sweeps.update({"lqr": data.lqr_sweep})
     out["gamma_sweep"] = {
         "gammas_deg": np.asarray(data.gammas, np.float64).tolist(),
         **{k: {c: np.asarray(v[c]).mean(-1).tolist() for c in ("stationary", "moving")} for k, v in sweeps.items()},

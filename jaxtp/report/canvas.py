@@ -31,7 +31,7 @@ COLOURS = {
     "stationary": "tab:red",
     "moving": "tab:green",
     "lqr": "black",
-    "lower_bound": "tab:purple",
+    "optimum": "tab:purple",  # the open-loop optimum (certified bound, achieved)
     "truth": "tab:green",
     "policy_stationary": "tab:blue",
     "policy_moving": "tab:orange",

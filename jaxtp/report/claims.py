@@ -97,13 +97,14 @@ def approaches_lqr(data: ReportData, cond: str) -> dict:
     J = _J(data.models[cond].final[cond])
     lqr = _J(data.lqr[cond])
     ratio = J / lqr
+    lb, ach = data.optimum.mean("lower_bound", 0.0)[cond], data.optimum.mean("achieved", 0.0)[cond]
     holds = ratio <= APPROACH_RATIO
     if holds and ratio < 1.0:
         comment = (
             f"Approaches it, but unlike the paper's 'never reaches' our policy scores below the LQR "
             f"(ratio {ratio:.2f}). That is possible: the LQR minimizes a quadratic cost of the "
-            f"unclipped continuous-time model, not J, and the open-loop lower bound "
-            f"({data.lower_bound[cond]:.3f}) leaves room below it."
+            f"unclipped continuous-time model, not J, and the open-loop optimum of J lies between "
+            f"{lb:.4f} (certified lower bound) and {ach:.4f} (achieved)."
         )
     elif holds:
         comment = f"Agrees with the paper: the final J is {ratio:.2f} x the LQR's, above it but close."
@@ -117,7 +118,8 @@ def approaches_lqr(data: ReportData, cond: str) -> dict:
             "J_policy": J,
             "J_LQR": lqr,
             "ratio_policy_to_LQR": ratio,
-            "J_lower_bound": data.lower_bound[cond],
+            "J_optimum_certified_bound": lb,
+            "J_optimum_achieved": ach,
             "J_policy_early": _J(data.models[cond].early[cond]),
         },
         holds,

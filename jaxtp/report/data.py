@@ -1,6 +1,7 @@
 """Every number the report shows, computed from the two runs: evaluations of the early and the
 final policies (gamma 0 and the perturbation angle), auto-regressive predictions, gamma sweeps
-of both models, the LQR and the open-loop lower bound, and the LQR's state evolution.
+of both models and the LQR, the open-loop optimum (certified bound and achieved J) and the
+perfect-model receding-horizon planner (``jaxtp.report.optimum_numbers``), and the LQR's state evolution.
 
 Evaluations use each run's evaluation key and noise (``jaxtp.evaluate.evaluation_key``), so the
 final policy's J here equals the last row of the run's ``metrics.csv``; the LQR is evaluated
@@ -16,10 +17,11 @@ import jax
 import numpy as np
 
 from jaxtp import evaluate as ev
-from jaxtp.baselines import open_loop
+from jaxtp.baselines import receding_horizon
 from jaxtp.baselines.lqr import LQRController
 from jaxtp.envs import plane
 from jaxtp.report.lqr_states import LQRStates, lqr_state_evolution
+from jaxtp.report.optimum_numbers import OptimumNumbers, bound_gammas, compute_optimum
 from jaxtp.report.predictions import ARPrediction, ar_prediction
 from jaxtp.report.runs_view import RunView
 from jaxtp.validation import ConfigError
@@ -31,8 +33,10 @@ class Settings:
 
     gamma_step: float = 15.0  # the gamma sweep's grid, -180 .. 180
     perturb_gamma: float = 60.0  # the perturbation of the prediction and trajectory figures
-    open_loop_steps: int = open_loop.DEFAULT_STEPS  # Adam steps of the lower bound
-    open_loop_lr: float = open_loop.DEFAULT_LR
+    bound_gamma_step: float = 45.0  # the optimum's grid (0 = only gamma 0 and perturb_gamma)
+    bound_at_perturb: bool = True  # the optimum also at perturb_gamma (False with step 0: gamma 0 only)
+    refine_steps: int = 0  # Adam steps refining the LP's plans (measured: never below the LP's own J)
+    rh_iters: int = receding_horizon.N_ITER  # planner iterations per step of the receding-horizon reference
     example_target: int = 1  # the episode (target index) shown in the prediction figure
     tail_fraction: float = 0.1  # prediction MSE claims average the last tenth of the iterations
     gif_stride: int = 4  # animate every 4th step
@@ -40,8 +44,12 @@ class Settings:
     def validate(self) -> "Settings":
         if not (self.gamma_step > 0 and 180.0 % self.gamma_step == 0):
             raise ConfigError(f"gamma step must divide 180 degrees, got {self.gamma_step!r}")
-        if self.open_loop_steps < 1:
-            raise ConfigError(f"open-loop steps must be positive, got {self.open_loop_steps!r}")
+        if not (self.bound_gamma_step == 0 or (self.bound_gamma_step > 0 and 180.0 % self.bound_gamma_step == 0)):
+            raise ConfigError(f"bound gamma step must be 0 or divide 180 degrees, got {self.bound_gamma_step!r}")
+        if self.refine_steps < 0:
+            raise ConfigError(f"refine steps must be >= 0, got {self.refine_steps!r}")
+        if self.rh_iters < 1:
+            raise ConfigError(f"receding-horizon iterations must be positive, got {self.rh_iters!r}")
         if not 0 <= self.example_target < ev.N_TARGETS:
             raise ConfigError(f"example target must be in [0, {ev.N_TARGETS}), got {self.example_target!r}")
         return self
@@ -70,8 +78,7 @@ class ReportData:
     lqr: dict
     lqr_perturbed: dict
     lqr_sweep: dict
-    lower_bound_sweep: dict
-    lower_bound: dict[str, float]  # mean J at gamma = 0
+    optimum: OptimumNumbers  # certified bound, achieved J and receding horizon on the bound's grid
     lqr_states: LQRStates
     timings: dict[str, float]
 
@@ -128,10 +135,17 @@ def compute(views: dict[str, RunView], settings: Settings) -> ReportData:
     states = lqr_state_evolution(env)
     timings["lqr_s"] = time.time() - t0
 
-    t0 = time.time()
-    lb_sweep = _get(open_loop.lower_bound_sweep(env, gammas, settings.open_loop_steps, settings.open_loop_lr))
-    timings["lower_bound_s"] = time.time() - t0
-    data = ReportData(
+    extra = (settings.perturb_gamma,) if settings.bound_at_perturb else ()
+    opt = compute_optimum(
+        env,
+        key,
+        bound_gammas(settings.bound_gamma_step, extra),
+        settings.refine_steps,
+        settings.rh_iters,
+        noise_free_at=(0.0, *extra),
+    )
+    timings["optimum_bound_s"], timings["receding_horizon_s"] = opt.solve_s, opt.rh_s
+    return ReportData(
         settings=settings,
         views=views,
         models=models,
@@ -140,11 +154,7 @@ def compute(views: dict[str, RunView], settings: Settings) -> ReportData:
         lqr=lqr,
         lqr_perturbed=lqr_perturbed,
         lqr_sweep=lqr_sweep,
-        lower_bound_sweep=lb_sweep,
-        lower_bound={},
+        optimum=opt,
         lqr_states=states,
         timings=timings,
     )
-    i0 = data.gamma_index(0.0)
-    data.lower_bound = {c: float(np.mean(lb_sweep[c][i0])) for c in ("stationary", "moving")}
-    return data

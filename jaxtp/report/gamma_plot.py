@@ -1,8 +1,10 @@
-"""J against the control rotation gamma: the figure (the right-hand graph of the paper's
-trajectory figure, and the evaluation scripts' ``sweep.png``) and its CSV files.
+"""J against the control rotation gamma (the right-hand graph of the paper's trajectory figure):
+both learned models, the LQR, the open-loop optimum (certified lower bound and achieved J) and the
+perfect-model receding-horizon planner, on stationary and moving targets.
 
-A sweep is ``jaxtp.evaluate.gamma_sweep``'s output, ``{"stationary": [G, 8], "moving": [G, 8]}``
-(J per gamma and target); ``curves`` maps a label to one sweep.
+Also the evaluation scripts' ``sweep.png`` and ``sweep.csv``. A curve is a ``gamma_sweep``-shaped
+dict ``{"stationary": [G, 8], "moving": [G, 8]}`` on the common grid ``gammas``,
+or on its own grid when it carries ``"gammas": [B]`` (the optimum is computed on a coarser one).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ def write_gamma_csv(path, gammas, curves: dict[str, dict]):
     for label, sweep in curves.items():
         for c in CONDITIONS:
             per = np.asarray(sweep[c], np.float64)
-            for g, row in zip(np.asarray(gammas, np.float64), per):
+            for g, row in zip(np.asarray(sweep.get("gammas", gammas), np.float64), per):
                 rows.append([float(g), label, c, float(row.mean()), *row.tolist()])
     n = np.asarray(next(iter(curves.values()))["stationary"]).shape[-1]
     return write_csv(
@@ -42,11 +44,17 @@ def write_sweep_csv(path, gammas, sweep: dict):
     return write_csv(path, ["gamma_deg", "J_stationary", "J_moving"], rows)
 
 
+OPTIMUM_BOUND = "open-loop optimum ≥ (certified lower bound, noise-free)"
+OPTIMUM_ACHIEVED = "open-loop optimum ≤ (achieved, noise-free)"
+RECEDING_HORIZON = "receding horizon r = 20, perfect model"
+
 STYLES = {
     "model trained on stationary targets": dict(color=canvas.COLOURS["policy_stationary"], ls="-", marker="o"),
     "model trained on moving targets": dict(color=canvas.COLOURS["policy_moving"], ls="-", marker="s"),
     "LQR": dict(color=canvas.COLOURS["lqr"], ls=":", marker="^"),
-    "lower bound (open-loop oracle)": dict(color=canvas.COLOURS["lower_bound"], ls="-.", marker=None),
+    OPTIMUM_BOUND: dict(color=canvas.COLOURS["optimum"], ls="-.", marker=None),
+    OPTIMUM_ACHIEVED: dict(color=canvas.COLOURS["optimum"], ls="none", marker="x"),
+    RECEDING_HORIZON: dict(color="tab:brown", ls="--", marker="d"),
 }
 
 
@@ -61,7 +69,8 @@ def plot_gamma_sweep(path, gammas, curves: dict[str, dict], title: str = TITLE, 
     for ax, c in zip(axes, CONDITIONS):
         for i, (label, sweep) in enumerate(curves.items()):
             style = STYLES.get(label, dict(color=f"C{i % 10}", ls="-", marker="o"))
-            ax.plot(gammas, sweep_mean(sweep)[c], ms=3.5, lw=1.5, label=label, **style)
+            x = np.asarray(sweep.get("gammas", gammas), np.float64)  # a curve may carry its own grid
+            ax.plot(x, sweep_mean(sweep)[c], ms=3.5, lw=1.5, label=label, **style)
         if fail_gamma is not None:
             for g in (-fail_gamma, fail_gamma):
                 ax.axvline(g, color="0.6", lw=0.8, ls="--")

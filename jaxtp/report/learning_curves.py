@@ -1,7 +1,11 @@
 """The paper's figure "Model performance improves during learning": the transition model's
 prediction MSE (one-step and auto-regressive) and the policy's J on stationary and moving
 targets against training iterations, for both training regimes, with the LQR's J (dotted: red
-stationary, green moving) and the open-loop lower bound (dash-dotted)."""
+stationary, green moving), the certified lower bound on the open-loop optimum (dash-dotted) and the
+perfect-model receding-horizon planner (dashed).
+
+``references``: ``{"optimum_lower_bound": {cond: J}, "optimum_achieved": {cond: J},
+"receding_horizon": {cond: J}}`` at gamma = 0 (the CSV carries all three; the plot the first and last)."""
 
 from __future__ import annotations
 
@@ -22,16 +26,22 @@ def curves(rows: list[dict]) -> dict[str, np.ndarray]:
     return out
 
 
-def write_learning_csv(path, metrics: dict[str, list[dict]], lower_bound: dict[str, float]):
-    """``regime,iteration,<COLUMNS>,lower_bound_stationary,lower_bound_moving``."""
+def write_learning_csv(path, metrics: dict[str, list[dict]], references: dict[str, dict[str, float]]):
+    """``regime,iteration,<COLUMNS>,<reference>_<condition>...`` (each reference constant over the rows)."""
+    ref_cols = [(name, cond) for name in references for cond in ("stationary", "moving")]
     rows = []
     for regime, run_rows in metrics.items():
         c = curves(run_rows)
         for k, it in enumerate(c["iteration"]):
             rows.append(
-                [regime, int(it), *[c[name][k] for name in COLUMNS], lower_bound["stationary"], lower_bound["moving"]]
+                [
+                    regime,
+                    int(it),
+                    *[c[name][k] for name in COLUMNS],
+                    *[references[name][cond] for name, cond in ref_cols],
+                ]
             )
-    header = ["regime", "iteration", *COLUMNS, "lower_bound_stationary", "lower_bound_moving"]
+    header = ["regime", "iteration", *COLUMNS, *[f"{name}_{cond}" for name, cond in ref_cols]]
     return write_csv(path, header, rows)
 
 
@@ -42,7 +52,7 @@ REGIME_STYLE = {
 
 
 def plot_learning_curves(
-    path, metrics: dict[str, list[dict]], lower_bound: dict[str, float], episodes_per_iteration: int
+    path, metrics: dict[str, list[dict]], references: dict[str, dict[str, float]], episodes_per_iteration: int
 ):
     """Top: one-step and AR prediction MSE of both regimes (log scale). Bottom: J of the model
     trained on stationary (left) and on moving targets (right), evaluated on both target kinds."""
@@ -65,7 +75,22 @@ def plot_learning_curves(
             colour = canvas.COLOURS[cond]
             ax.plot(c["iteration"], c[f"J_{cond}"], "-", color=colour, lw=1.5, label=f"policy, {cond} targets")
             ax.axhline(float(np.nanmean(c[f"lqr_J_{cond}"])), color=colour, ls=":", lw=1.8, label=f"LQR, {cond}")
-            ax.axhline(lower_bound[cond], color=colour, ls="-.", lw=1.0, alpha=0.8, label=f"lower bound, {cond}")
+            ax.axhline(
+                references["optimum_lower_bound"][cond],
+                color=colour,
+                ls="-.",
+                lw=1.0,
+                alpha=0.8,
+                label=f"optimum ≥ (certified), {cond}",
+            )
+            ax.axhline(
+                references["receding_horizon"][cond],
+                color=colour,
+                ls="--",
+                lw=1.0,
+                alpha=0.8,
+                label=f"receding horizon, {cond}",
+            )
         ax.set_yscale("log")
         ax.set_title(f"policy J, model trained on {regime} targets", fontsize="medium")
         ax.set_ylabel(canvas.J_LABEL)

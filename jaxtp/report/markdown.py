@@ -51,7 +51,6 @@ def claims_table(claims: list[dict]) -> list[str]:
 
 def j_table(data: ReportData) -> list[str]:
     g = data.settings.perturb_gamma
-    i0, ig = data.gamma_index(0.0), data.gamma_index(g) if np.any(np.isclose(data.gammas, g)) else None
     lines = [
         "| Controller | J stationary (γ = 0) | J moving (γ = 0) | J stationary (γ = %g°) | J moving (γ = %g°) |"
         % (g, g),
@@ -72,13 +71,56 @@ def j_table(data: ReportData) -> list[str]:
         f"| LQR | {_fmt(data.lqr['stationary'].J)} | {_fmt(data.lqr['moving'].J)} | "
         f"{_fmt(data.lqr_perturbed['stationary'].J)} | {_fmt(data.lqr_perturbed['moving'].J)} |"
     )
-    lb = data.lower_bound_sweep
-    pert = f"{_fmt(np.mean(lb['stationary'][ig]))} | {_fmt(np.mean(lb['moving'][ig]))}" if ig is not None else "– | –"
+    opt = data.optimum
+    has_g = bool(np.any(np.isclose(opt.gammas, g)))
+
+    def row(label, field, fmt=_fmt):
+        at0 = opt.mean(field, 0.0)
+        atg = opt.mean(field, g) if has_g else None
+        pert = f"{fmt(atg['stationary'])} | {fmt(atg['moving'])}" if atg else "– | –"
+        lines.append(f"| {label} | {fmt(at0['stationary'])} | {fmt(at0['moving'])} | {pert} |")
+
+    row(
+        "receding horizon r = 20, perfect model (the paper's objective solved on the true dynamics), task's noise",
+        "rh_noisy",
+    )
+    row("receding horizon r = 20, perfect model, noise-free", "rh_noise_free")
+    lb0, ach0 = opt.mean("lower_bound", 0.0), opt.mean("achieved", 0.0)
+    lbg, achg = (opt.mean("lower_bound", g), opt.mean("achieved", g)) if has_g else (None, None)
+
+    def bracket(c, lb, ach):
+        return f"{lb[c]:.5f} – {ach[c]:.5f}" if lb else "–"
+
     lines.append(
-        f"| lower bound (open-loop oracle, noise-free) | {_fmt(np.mean(lb['stationary'][i0]))} | "
-        f"{_fmt(np.mean(lb['moving'][i0]))} | {pert} |"
+        "| open-loop optimum, noise-free: certified lower bound – achieved | "
+        f"{bracket('stationary', lb0, ach0)} | {bracket('moving', lb0, ach0)} | "
+        f"{bracket('stationary', lbg, achg)} | {bracket('moving', lbg, achg)} |"
     )
     return lines
+
+
+def optimum_sentence(data: ReportData) -> str:
+    lb, ach = data.optimum.mean("lower_bound", 0.0), data.optimum.mean("achieved", 0.0)
+    return (
+        "At γ = 0 the open-loop optimum of J lies between "
+        f"{lb['stationary']:.5f} and {ach['stationary']:.5f} on stationary targets and between "
+        f"{lb['moving']:.5f} and {ach['moving']:.5f} on moving targets (certified lower bound and achieved "
+        "J, noise-free; Methods)."
+    )
+
+
+def _checks(data: ReportData) -> str:
+    opt = data.optimum
+    n = len(opt.gammas)
+    real = {c: int(np.sum(v)) for c, v in opt.realizable.items()}
+    wall = {c: int(np.sum(v)) for c, v in opt.wall_above_lp.items()}
+    return (
+        f"of the {8 * n} LP solutions per condition ({n} rotations × 8 targets), "
+        f"{real['stationary']} (stationary) and {real['moving']} (moving) are produced exactly by controls, so "
+        "the relaxation was tight there; the wall bound exceeds the LP bound in "
+        f"{wall['stationary']} and {wall['moving']} of them, so touching the wall cannot help there. "
+        f"{opt.solve_s:.0f} s of linear programs."
+    )
 
 
 def config_table(data: ReportData) -> list[str]:
@@ -148,9 +190,8 @@ def write_report(
             "## J on the 8-target task",
             "",
             "J = Δt Σ |position − target| over the 200 steps, mean over the 8 targets (units · s). "
-            "Policies and the LQR "
-            "are evaluated with the paper's noise and the evaluation key of the training metrics; the lower bound is "
-            "noise-free.",
+            "Policies and the LQR are evaluated with the paper's noise and the evaluation key of the training metrics. "
+            + optimum_sentence(data),
             "",
         ]
         + j_table(data)
@@ -177,11 +218,18 @@ def write_report(
         "",
         f"- Early-in-training states: iteration {', '.join(str(v.early_iteration) for v in data.views.values())} "
         f"({', '.join(v.early_source for v in data.views.values())}); the paper shows iteration 20 of 150.",
-        "- The lower bound optimizes each episode's 200 actions (u = u_max·tanh(z)) with Adam through the true, "
-        f"noise-free dynamics ({s.open_loop_steps} steps, warm-started from the LQR that undoes the rotation), "
-        "separately at every γ. The J-surface is only piecewise smooth (position, velocity and acceleration are "
-        "clipped; |·| has a kink at 0), so this is the best J we found with full knowledge of the task, not a "
-        "certified optimum; its small wiggles across γ are optimization noise.",
+        "- The open-loop optimum of J (the best any controller could do knowing the task, the rotation and the "
+        "targets' future, noise-free) is bracketed by a certified lower bound and an achieved J "
+        "(`jaxtp/baselines/optimum.py`). The bound is a linear program (HiGHS): the clipped dynamics are relaxed "
+        "exactly where that is possible (the reachable accelerations form a convex polygon for every rotation; the "
+        "velocity clip only shrinks an acceleration component), |·| by cutting planes, and its value is "
+        "recomputed by weak duality from the solver's duals; episodes that touch the position wall are bounded "
+        "separately. The achieved J replays the LP's controls through the environment. Checks: "
+        f"{_checks(data)}",
+        "- The receding-horizon reference solves the paper's imagined objective (squared distance to the recorded "
+        f"targets over r = 20 steps) on the true dynamics from the true state at every step ({s.rh_iters} projected-"
+        "gradient iterations per step, warm-started), applies the first action and repeats: what the method could "
+        "reach with a perfect transition model. It is an achieved J of that objective's optimum, not a bound.",
         "- Prediction MSE claims average the last "
         f"{s.tail_fraction:.0%} of iterations of `pred_mse_1step` / `pred_mse_ar` (16 evaluation episodes, "
         "30 warm-up steps, 100 predicted steps); J claims use the final policy.",
