@@ -47,12 +47,38 @@ _ENV_RULES = {
 }
 
 
+MIN_MAP_DET = 1e-6  # |det| below this counts as singular (the map would erase a direction of control)
+
+
+def check_action_map(value, name: str = "EnvParams.action_map") -> np.ndarray:
+    """A concrete action map ``[..., 2, 2]`` as float64: finite, ``|det| >= MIN_MAP_DET``.
+    Raises ``ConfigError`` naming ``name`` and the value otherwise."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a 2x2 matrix of numbers, got {value!r}") from None
+    if arr.shape[-2:] != (2, 2):
+        raise ConfigError(f"{name} must have shape (2, 2), got shape {arr.shape}")
+    shown = np.array2string(arr, separator=", ").replace("\n", "")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got {shown}")
+    det = np.linalg.det(arr)
+    if np.any(np.abs(det) < MIN_MAP_DET):
+        raise ConfigError(
+            f"{name} must be invertible (|det| >= {MIN_MAP_DET:g}), got {shown} with det {np.min(np.abs(det)):.3g}"
+        )
+    return arr
+
+
 def check_params_concrete(params) -> None:
     """Validate an ``EnvParams``: every concrete field finite and in range; ``episode_steps``
     a positive int. Traced fields are skipped. Raises ``ConfigError`` naming field and value."""
     steps = params.episode_steps
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
         raise ConfigError(f"EnvParams.episode_steps must be a positive integer, got {steps!r}")
+    action_map = _concrete(getattr(params, "action_map", None))
+    if action_map is not None:
+        check_action_map(action_map)
     for field in dataclasses.fields(params):
         rule = _ENV_RULES.get(field.name)
         if rule is None:

@@ -88,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = run.config
     iteration = int(state.iteration)
 
-    env_params = cfg.env_params().replace(rotation_deg=opts.gamma)
+    env_params = opts.perturb(cfg.env_params())
     if not opts.noise:
         env_params = env_params.noise_free()
     env_params.validate()
@@ -118,6 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "gamma": opts.gamma,
             "noise": opts.noise,
             "seed": opts.seed,
+            **({"action_map": [list(r) for r in opts.action_map]} if opts.action_map is not None else {}),
             **policy.to_json(),
             "lqr": {"K": eval_cli.to_floats(K64), **lqr.to_json()},
         }

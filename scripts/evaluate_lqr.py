@@ -51,7 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from jaxtp.baselines.lqr import LQRController, lqr_gain
     from jaxtp.envs import plane
 
-    env_params = plane.EnvParams(rotation_deg=opts.gamma)
+    env_params = opts.perturb(plane.EnvParams())
     if not opts.noise:
         env_params = env_params.noise_free()
     env_params.validate()
@@ -75,6 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "gamma": opts.gamma,
             "noise": opts.noise,
             "seed": opts.seed,
+            **({"action_map": [list(r) for r in opts.action_map]} if opts.action_map is not None else {}),
             **evaluation.to_json(),
         }
         sys.stdout.write(json.dumps(payload) + "\n")

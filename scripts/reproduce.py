@@ -30,6 +30,7 @@ from jaxtp.validation import ConfigError
 # Cheaper report settings for the test preset (the optimum's LPs and the receding-horizon planner are the
 # costly part): the optimum only at gamma 0, a shorter planner.
 REPORT_SETTINGS: dict[str, dict[str, Any]] = {"tiny": dict(bound_gamma_step=0.0, bound_at_perturb=False, rh_iters=20)}
+ADAPTATION_PRESETS = ("tiny",)  # presets whose report runs the small adaptation protocol (CI's budget)
 
 
 def build_parser() -> ArgumentParser:
@@ -153,7 +154,10 @@ def main(argv=None) -> int:
             wall[f"this invocation: training {r}"] = time.time() - t
         label = name
     views = load_views(dirs=dirs)
-    results = build_report(out, views, settings, preset=label, wall=wall)
+    from jaxtp.report.adaptation import TINY_SETTINGS, AdaptationSettings
+
+    adaptation = TINY_SETTINGS if name in ADAPTATION_PRESETS else AdaptationSettings()
+    results = build_report(out, views, settings, preset=label, wall=wall, adaptation=adaptation)
     for c in results["claims"]:
         print(f"{'holds        ' if c['holds'] else 'does not hold'}  {c['claim']}")
     print(f"report written to {Path(out) / 'report.md'} ({time.time() - t0:.0f} s)")

@@ -198,12 +198,19 @@ def test_report_md_shows_figures_claims_config_and_wall_times(reproduced, result
     out = reproduced[0]
     text = (out / "report.md").read_text()
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
-    assert set(images) == {f"figures/{n}.png" for n in FIGURES} | {"figures/reaching.gif"}
+    adaptation = {f"figures/adaptation_{n}.png" for n in ("curves", "gamma", "trajectories", "map_error")}
+    assert set(images) == {f"figures/{n}.png" for n in FIGURES} | {"figures/reaching.gif"} | adaptation
     assert all((out / p).is_file() for p in images)
     for i, c in enumerate(results["claims"], 1):
         verdict = "holds" if c["holds"] else "does not hold"
         assert f"{i}. *{c['claim']}* — {verdict}." in text
-    for heading in ("## Claims", "## Wall times", "## Configuration", "### Where we differ and why"):
+    for heading in (
+        "## Claims",
+        "## Wall times",
+        "## Configuration",
+        "### Where we differ and why",
+        "## Beyond the paper: online adaptation",
+    ):
         assert heading in text
     assert f"| iterations ⚠ | {ITERATIONS} | {ITERATIONS} | 150 |" in text
 

@@ -25,7 +25,7 @@ from jaxtp.validation import ConfigError
 if TYPE_CHECKING:
     from jaxtp.controller import Controller
 
-VALUE_FLAGS = ("--gamma", "--gammas")
+VALUE_FLAGS = ("--gamma", "--gammas", "--action-map")
 SWEEP_STEP_DEG = 15.0
 
 
@@ -79,6 +79,7 @@ def add_eval_arguments(
 ) -> None:
     """``--gamma``, ``--no-noise``, ``--seed``, ``--sweep`` | ``--gammas``, ``--out``, ``--json``, ``--debug``."""
     p.add_argument("--gamma", default="0", metavar="DEG", help="control rotation in degrees (default 0)")
+    add_action_map_argument(p)
     p.add_argument("--no-noise", action="store_true", help="switch off process and observation noise")
     p.add_argument("--seed", type=int, default=seed_default, help=seed_help)
     sweep = p.add_mutually_exclusive_group()
@@ -87,6 +88,34 @@ def add_eval_arguments(
     p.add_argument("--out", metavar="DIR", help="write CSV files and PNG plots to this folder")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of tables")
     add_debug_flag(p)
+
+
+def add_action_map_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--action-map",
+        metavar="m11,m12,m21,m22",
+        default=None,
+        help="a further 2x2 map of the control after the rotation, u' = clip(u) @ R(gamma) @ A, "
+        "row by row (default: identity)",
+    )
+
+
+def parse_action_map(text: str | None, name: str = "--action-map") -> tuple | None:
+    """``"m11,m12,m21,m22"`` -> ``((m11, m12), (m21, m22))`` (None stays None); ``ConfigError``
+    naming the value unless it is four finite numbers of an invertible map."""
+    if text is None:
+        return None
+    items = [t.strip() for t in str(text).split(",")]
+    try:
+        values = [float(t) for t in items]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise ConfigError(f"{name} must be four comma-separated numbers m11,m12,m21,m22, got {text!r}")
+    from jaxtp.validation import check_action_map
+
+    arr = check_action_map(np.reshape(values, (2, 2)), f"{name} {text!r}")
+    return tuple(map(tuple, arr.tolist()))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +130,14 @@ class EvalOptions:
     seed: int | None
     out_dir: Path | None
     json: bool
+    action_map: tuple | None = None  # ((m11, m12), (m21, m22)); None: identity
+
+    def perturb(self, env_params):
+        """``env_params`` at rotation ``gamma`` and, when given, the ``--action-map``."""
+        env_params = env_params.replace(rotation_deg=self.gamma)
+        if self.action_map is not None:
+            env_params = env_params.replace(action_map=np.asarray(self.action_map, np.float32))
+        return env_params
 
     def sweep_gammas(self) -> np.ndarray | None:
         """The swept angles ``[G]`` float32 (``--sweep``: -180..180 in 15 degree steps), or None."""
@@ -121,7 +158,10 @@ def eval_options(args) -> EvalOptions:
     gammas = parse_gammas(args.gammas, "--gammas") if args.gammas is not None else None
     check_seed(args.seed)
     out_dir = ensure_out_dir(args.out) if args.out is not None else None
-    return EvalOptions(gamma, gammas, bool(args.sweep), not args.no_noise, args.seed, out_dir, bool(args.json))
+    action_map = parse_action_map(args.action_map)
+    return EvalOptions(
+        gamma, gammas, bool(args.sweep), not args.no_noise, args.seed, out_dir, bool(args.json), action_map
+    )
 
 
 # ------------------------------------------------------------------------------------------

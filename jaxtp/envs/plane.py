@@ -10,10 +10,12 @@ three steps later)::
     x   <- clip(x + dt * v     + zeta_x * n, -x_max, x_max)
     v   <- clip(v + dt * a     + zeta_v * n, -v_max, v_max)
     a   <- clip(kappa * u'     + zeta_a * n, -a_max, a_max)
-    u'   = clip(u, -u_max, u_max) @ [[cos g, -sin g], [sin g, cos g]]
+    u'   = clip(u, -u_max, u_max) @ [[cos g, -sin g], [sin g, cos g]] @ A
+
+``A = EnvParams.action_map`` is a general ``[2, 2]`` map (identity by default: the paper's task).
 
 Everything is pure and jittable; ``vmap`` works over keys, states and params (a gamma sweep
-is a ``vmap`` over ``EnvParams.rotation_deg``).
+is a ``vmap`` over ``EnvParams.rotation_deg``, a perturbation sweep one over ``action_map``).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxtp.envs import targets as tg
@@ -31,7 +34,9 @@ class EnvParams(struct.PyTreeNode):
     """Every constant of the appendix, defaults from the paper's Table 3.
 
     All fields but ``episode_steps`` are pytree leaves, so they may be traced or vmapped.
-    ``rotation_deg`` is the control rotation gamma in **degrees**.
+    ``rotation_deg`` is the control rotation gamma in **degrees**; ``action_map`` ``[2, 2]`` a
+    further linear map applied after it (``u' = clip(u) @ R(gamma) @ action_map``), identity by
+    default; it must be finite with ``|det| >= validation.MIN_MAP_DET``.
     """
 
     dt: float = 0.02
@@ -50,6 +55,7 @@ class EnvParams(struct.PyTreeNode):
     target_range: float = 0.8
     moving_fraction: float = 0.0
     max_target_speed: float = 0.5
+    action_map: chex.Array = struct.field(default_factory=lambda: np.eye(2, dtype=np.float32))
     episode_steps: int = struct.field(pytree_node=False, default=200)
 
     @property
@@ -84,10 +90,16 @@ def rotation_matrix(rotation_deg) -> jax.Array:
     return jnp.array([[c, -s], [s, c]])
 
 
+def control_map(params: EnvParams) -> jax.Array:
+    """The whole linear map from clipped control to ``u'``: ``R(gamma) @ action_map``, ``[2, 2]``."""
+    return rotation_matrix(params.rotation_deg) @ jnp.asarray(params.action_map, jnp.float32)
+
+
 def rotate_control(u: jax.Array, params: EnvParams) -> jax.Array:
-    """Clip ``u [..., 2]`` to ``±u_max`` and rotate it: ``u' = u @ R(gamma)`` (appendix eq.)."""
+    """Clip ``u [..., 2]`` to ``±u_max``, rotate and map it: ``u' = u @ R(gamma) @ A`` (appendix
+    eq., with the general action map ``A``)."""
     u = jnp.clip(u, -params.u_max, params.u_max)
-    return u @ rotation_matrix(params.rotation_deg)
+    return u @ rotation_matrix(params.rotation_deg) @ jnp.asarray(params.action_map, jnp.float32)
 
 
 def observe(key: chex.PRNGKey, state: EnvState, params: EnvParams) -> jax.Array:

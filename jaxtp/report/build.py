@@ -11,6 +11,7 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from jaxtp.report import claims as cl
 from jaxtp.report.data import ReportData, Settings, compute
 from jaxtp.report.runs_view import RunView
 from jaxtp.report.tables import ensure_out_dir
+
+if TYPE_CHECKING:
+    from jaxtp.report.adaptation import AdaptationSettings
 
 
 def _finite_or_none(x):
@@ -254,8 +258,11 @@ def build_report(
     settings: Settings = Settings(),
     preset: str | None = None,
     wall: dict[str, float] | None = None,
+    adaptation: AdaptationSettings | str | None = "default",
 ) -> dict:
-    """Compute, draw and write the report into ``out``; returns the ``results.json`` dict."""
+    """Compute, draw and write the report into ``out``; returns the ``results.json`` dict.
+    ``adaptation``: the ``AdaptationSettings`` of the section "Beyond the paper: online
+    adaptation" (``"default"``: the defaults; None: no section)."""
     t_start = time.time()
     out = ensure_out_dir(out)
     figs, dat = ensure_out_dir(out / "figures"), ensure_out_dir(out / "data")
@@ -289,5 +296,16 @@ def build_report(
     }
     generated = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     markdown.write_report(out / "report.md", data, claims, entries, csvs, wall_times, preset, generated)
+    if adaptation is not None:
+        from jaxtp.report import adaptation as ad
+        from jaxtp.report import adaptation_section
+
+        t_ad = time.time()
+        settings_ad = adaptation if isinstance(adaptation, ad.AdaptationSettings) else ad.AdaptationSettings()
+        lines, numbers = adaptation_section.write_section(out, views["stationary"].path, settings_ad)
+        with open(out / "report.md", "a", encoding="utf-8") as f:
+            f.write("\n" + "\n".join(lines) + "\n")
+        results["adaptation"] = numbers
+        results["wall_times_s"]["report: adaptation"] = time.time() - t_ad
     (out / "results.json").write_text(json.dumps(_finite_or_none(results), indent=2))
     return results
