@@ -9,7 +9,9 @@ OUT ?=
 # separate processes (subprocess tests, resumed runs) compile them once.
 export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.jax_cache
 
-.PHONY: setup lint format test test-fast reproduce bench bench-smoke clean
+FUZZ_EXAMPLES ?= 200
+
+.PHONY: setup lint format test test-fast fuzz reproduce bench bench-smoke clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -36,6 +38,11 @@ test: lint
 ## The fast subset for iterating (no learning tests).
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
+
+## A long fuzz of every script's command line: invalid and mixed (valid runs included) flag
+## sets, FUZZ_EXAMPLES per script and profile (make test runs 12 invalid ones per script).
+fuzz: $(STAMP)
+	JAXTP_FUZZ_PROFILES=invalid,mixed JAXTP_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q tests/test_fuzz_cli.py
 
 ## The paper's experiment: trains (PRESET=paper|quick|tiny) and writes the report.
 reproduce: $(STAMP)

@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
-from typing import Any, Callable, Iterable
+from typing import TYPE_CHECKING, Any, Callable, Iterable
 
-from jaxtp.envs.plane import EnvParams
-from jaxtp.validation import ConfigError
+from jaxtp.validation import (
+    ANGLE_LIMIT_DEG,
+    ConfigError,
+    check_angle_deg,
+    check_float32,
+    check_int_range,
+    check_seed,
+)
+
+if TYPE_CHECKING:  # (imported when called: the scripts validate a config before importing JAX)
+    from jaxtp.envs.plane import EnvParams
 
 TARGET_MODES = ("stationary", "moving", "mixed")
 POLICY_ARCHS = ("mlp", "gru")
@@ -82,6 +90,8 @@ class TrainConfig:
 
     def env_params(self) -> EnvParams:
         """The training environment's ``EnvParams``."""
+        from jaxtp.envs.plane import EnvParams
+
         return EnvParams(
             dt=self.dt,
             kappa=self.kappa,
@@ -120,42 +130,49 @@ _POSITIVE_INTS = (
 )
 _POSITIVE_FLOATS = ("delta_scale", "dt", "kappa", "x_max", "v_max", "u_max", "transition_lr", "policy_lr", "nll_eps")
 _NON_NEGATIVE_FLOATS = ("process_noise", "obs_noise", "grad_clip")
+_BOOLS = ("imagine_sample_transition", "imagine_sample_policy", "data_parallel")
 
 
 def validate(cfg: TrainConfig) -> None:
-    """Raise ``ConfigError`` naming the first bad field and its value."""
+    """Raise ``ConfigError`` naming the first bad field and its value. Integers must fit int32
+    (JAX's integer type here: iteration counters, shapes, ``policy_delay`` against the iteration;
+    ``seed`` uint32, its PRNG key), reals float32 (the dtype the model computes in), each
+    constraint checked on the float32 value."""
 
-    def bad(name, must):
-        raise ConfigError(f"config field {name} must be {must}, got {getattr(cfg, name)!r}")
+    def name(n):
+        return f"config field {n}"
 
-    for name in _POSITIVE_INTS:
-        v = getattr(cfg, name)
-        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-            bad(name, "a positive integer")
-    for name in ("transition_window", "policy_rollouts", "policy_delay", "seed"):
-        v = getattr(cfg, name)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            bad(name, "a non-negative integer")
-    for name, must, ok in (
-        [(n, "positive", lambda x: x > 0) for n in _POSITIVE_FLOATS]
-        + [(n, "non-negative", lambda x: x >= 0) for n in _NON_NEGATIVE_FLOATS]
-        + [("rotation_deg", "finite", lambda x: True), ("mixed_moving_fraction", "in [0, 1]", lambda x: 0 <= x <= 1)]
-    ):
-        v = getattr(cfg, name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
-            bad(name, f"a finite number, {must}")
-    for name, choices in (("targets", TARGET_MODES), ("policy_arch", POLICY_ARCHS), ("matmul_dtype", MATMUL_DTYPES)):
-        if getattr(cfg, name) not in choices:
-            bad(name, f"one of {', '.join(choices)}")
+    for n in _POSITIVE_INTS:
+        check_int_range(name(n), getattr(cfg, n), lo=1)
+    for n in ("transition_window", "policy_rollouts", "policy_delay"):
+        check_int_range(name(n), getattr(cfg, n), lo=0)
+    check_seed(name("seed"), cfg.seed)
+    for n in _POSITIVE_FLOATS:
+        check_float32(name(n), getattr(cfg, n), "positive", positive=True)
+    for n in _NON_NEGATIVE_FLOATS:
+        check_float32(name(n), getattr(cfg, n), "non-negative", lambda x: x >= 0)
+    check_angle_deg(name("rotation_deg"), cfg.rotation_deg, ANGLE_LIMIT_DEG)
+    check_float32(name("mixed_moving_fraction"), cfg.mixed_moving_fraction, "in [0, 1]", lambda x: 0 <= x <= 1)
+    for n in _BOOLS:
+        if not isinstance(getattr(cfg, n), bool):
+            raise ConfigError(f"{name(n)} must be true or false, got {getattr(cfg, n)!r}")
+    for n, choices in (("targets", TARGET_MODES), ("policy_arch", POLICY_ARCHS), ("matmul_dtype", MATMUL_DTYPES)):
+        if getattr(cfg, n) not in choices:
+            raise ConfigError(f"{name(n)} must be one of {', '.join(choices)}, got {getattr(cfg, n)!r}")
     T, w, r = cfg.episode_steps, cfg.warmup_steps, cfg.unroll_steps
     if w + r > T:
         raise ConfigError(f"warmup_steps + unroll_steps must be <= episode_steps, got {w} + {r} > {T}")
     if cfg.transition_window > T:
-        bad("transition_window", f"at most episode_steps ({T})")
+        raise ConfigError(
+            f"config field transition_window must be at most episode_steps ({T}), got {cfg.transition_window}"
+        )
     if w + cfg.ar_horizon > T:
         raise ConfigError(f"warmup_steps + ar_horizon must be <= episode_steps, got {w} + {cfg.ar_horizon} > {T}")
     if cfg.memory_size < cfg.episodes_per_iteration:
-        bad("memory_size", f"at least episodes_per_iteration ({cfg.episodes_per_iteration})")
+        raise ConfigError(
+            f"config field memory_size must be at least episodes_per_iteration ({cfg.episodes_per_iteration}), "
+            f"got {cfg.memory_size}"
+        )
 
 
 PRESETS: dict[str, dict] = {

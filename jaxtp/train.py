@@ -16,6 +16,7 @@ progress. It must be hashable: it is part of ``jit_iteration``'s cache key.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Callable
 
@@ -216,7 +217,9 @@ def jit_iteration(cfg: TrainConfig, n_seeds: int = 0, loss_hook: LossHook | None
     """The jitted iteration for ``cfg`` (compiled once per config, seed count and loss hook: the
     hook is part of the cache key); ``n_seeds > 0`` vmaps it over a leading seed axis of the
     state. The input state is donated."""
-    return _jit_iteration(cfg, int(n_seeds), loss_hook)
+    # iterations and max_bad_updates only steer the runner: a resumed run that extends them
+    # reuses the compiled iteration.
+    return _jit_iteration(dataclasses.replace(cfg, iterations=1, max_bad_updates=1), int(n_seeds), loss_hook)
 
 
 @functools.lru_cache(maxsize=None)

@@ -41,8 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from jaxtp.adapt.experiment import ADAPTERS, check_adapters
 from jaxtp.cli import eval as eval_cli
 from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main
-from jaxtp.report.tables import ensure_out_dir
-from jaxtp.validation import ConfigError
+from jaxtp.validation import ConfigError, check_existing_dir, check_int_range, check_out_dir, check_seed
 
 
 def build_parser() -> ArgumentParser:
@@ -104,15 +103,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     gamma = eval_cli.parse_gamma(args.gamma, "--gamma")
     action_map = eval_cli.parse_action_map(args.action_map) or ((1.0, 0.0), (0.0, 1.0))
     adapters = check_adapters(args.adapter or ["map"])
-    if args.seeds < 1:
-        raise ConfigError(f"--seeds must be at least 1, got {args.seeds}")
-    eval_cli.check_seed(args.noise_seed)
-    out_dir = ensure_out_dir(args.out) if args.out is not None else None
-    run_dir = Path(args.run)
-    if not run_dir.exists():
-        raise ConfigError(f"run directory {run_dir} does not exist")
-    if not (run_dir / "config.json").is_file():
-        raise ConfigError(f"{run_dir} is not a training run (no config.json)")
+    check_int_range("--seeds", args.seeds, 1, 1024)
+    for flag, value in (("--blocks", args.blocks), ("--washout", args.washout), ("--reexposure", args.reexposure)):
+        check_int_range(flag, value, 1 if flag == "--blocks" else 0, 1000)
+    check_seed("--noise-seed", args.noise_seed)
+    out_dir = check_out_dir(args.out, "--out") if args.out is not None else None
+    run_dir = check_existing_dir(args.run, "--run", must_hold="config.json", what="training run")
 
     from jaxtp.adapt import experiment as ex
     from jaxtp.adapt.protocol import Schedule

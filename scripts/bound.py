@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -37,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from jaxtp.cli import eval as eval_cli
 from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main
-from jaxtp.validation import ConfigError
+from jaxtp.validation import check_int_range, check_seed
 
 
 def build_parser() -> ArgumentParser:
@@ -64,24 +63,14 @@ def build_parser() -> ArgumentParser:
     return p
 
 
-def check_gamma(text: str) -> float:
-    gamma = eval_cli.parse_gamma(text, "--gamma")
-    with np.errstate(over="ignore"):
-        as_float32 = float(np.float32(gamma))
-    if not math.isfinite(as_float32):
-        raise ConfigError(f"--gamma must be finite in float32 (|gamma| < 3.4e38), got {text!r}")
-    return gamma
-
-
 def _check_args(args) -> float:
-    gamma = check_gamma(args.gamma)
-    if args.refine_steps < 0:
-        raise ConfigError(f"--refine-steps must be >= 0, got {args.refine_steps}")
-    if args.rh_iters < 1:
-        raise ConfigError(f"--rh-iters must be >= 1, got {args.rh_iters}")
-    eval_cli.check_seed(args.seed)
-    if args.steps is not None and args.steps < 4:
-        raise ConfigError(f"--steps must be >= 4, got {args.steps}")
+    """Every flag through the validation layer (before any JAX import); returns gamma in degrees."""
+    gamma = eval_cli.parse_gamma(args.gamma, "--gamma")
+    check_int_range("--refine-steps", args.refine_steps, 0)
+    check_int_range("--rh-iters", args.rh_iters, 1)
+    check_seed("--seed", args.seed)
+    if args.steps is not None:
+        check_int_range("--steps", args.steps, 4, 10_000)
     return gamma
 
 

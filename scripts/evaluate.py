@@ -23,7 +23,6 @@ for the policy (``gamma``, ``noise``, ``seed``, ``stationary``, ``moving``[, ``s
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -31,8 +30,8 @@ from typing import Sequence
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from jaxtp.cli import eval as eval_cli
-from jaxtp.cli.common import ArgumentParser, run_main
-from jaxtp.validation import ConfigError
+from jaxtp.cli.common import ArgumentParser, print_json, run_main
+from jaxtp.validation import ConfigError, check_existing_dir, check_int_range
 
 
 def build_parser() -> ArgumentParser:
@@ -65,15 +64,16 @@ def _header(run, seed_index: int, iteration: int, opts) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(eval_cli.join_negative_values(sys.argv[1:] if argv is None else argv))
     opts = eval_cli.eval_options(args)  # the common flags, checked before any JAX work
-    if args.seed_index < 0:
-        raise ConfigError(f"--seed-index must be a non-negative integer, got {args.seed_index}")
-    run_dir = Path(args.run)
-    if not run_dir.exists():
-        raise ConfigError(f"run directory {run_dir} does not exist")
-    if not run_dir.is_dir():
-        raise ConfigError(f"--run {run_dir} is not a directory")
-    if not (run_dir / "config.json").is_file():
-        raise ConfigError(f"{run_dir} is not a training run (no config.json)")
+    check_int_range("--seed-index", args.seed_index, 0)
+    run_dir = check_existing_dir(args.run, "--run", must_hold="config.json", what="training run")
+    from jaxtp import resources
+    from jaxtp.run.files import load_config
+
+    saved, seeds = load_config(run_dir)
+    if args.seed_index >= seeds:
+        raise ConfigError(f"--seed-index {args.seed_index} out of range for a run of {seeds} seed(s) in {run_dir}")
+    resources.check_fits(resources.estimate(saved, seeds, training=False))
+    opts.prepare_out()  # an unwritable --out fails now, not after the evaluation
 
     import jax
 
@@ -82,8 +82,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     from jaxtp.run.reader import load_run
 
     run = load_run(run_dir)
-    if args.seed_index >= run.seeds:
-        raise ConfigError(f"--seed-index {args.seed_index} out of range for a run of {run.seeds} seed(s) in {run_dir}")
     state = run.seed_state(args.seed_index)
     cfg = run.config
     iteration = int(state.iteration)
@@ -122,7 +120,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             **policy.to_json(),
             "lqr": {"K": eval_cli.to_floats(K64), **lqr.to_json()},
         }
-        sys.stdout.write(json.dumps(payload) + "\n")
+        print_json(payload)
     else:
         print("\n".join(_header(run, args.seed_index, iteration, opts) + eval_cli.results_table(evaluations, angles)))
     eval_cli.print_written(written, to_stderr=opts.json)

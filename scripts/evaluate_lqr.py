@@ -14,7 +14,6 @@ target), ``trajectories.png`` and, with a sweep, ``sweep.csv`` and ``sweep.png``
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -24,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from jaxtp.cli import eval as eval_cli
-from jaxtp.cli.common import ArgumentParser, run_main
+from jaxtp.cli.common import ArgumentParser, print_json, run_main
 
 
 def build_parser() -> ArgumentParser:
@@ -45,6 +44,7 @@ def _table(K, gamma, noise, seed, evaluation: eval_cli.Evaluation, angles) -> st
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(eval_cli.join_negative_values(sys.argv[1:] if argv is None else argv))
     opts = eval_cli.eval_options(args)  # everything validated before any JAX work
+    opts.prepare_out()  # an unwritable --out fails now, not after the evaluation
 
     import jax
 
@@ -78,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             **({"action_map": [list(r) for r in opts.action_map]} if opts.action_map is not None else {}),
             **evaluation.to_json(),
         }
-        sys.stdout.write(json.dumps(payload) + "\n")
+        print_json(payload)
     else:
         print(_table(K64, opts.gamma, opts.noise, opts.seed, evaluation, angles))
     eval_cli.print_written(written, to_stderr=opts.json)

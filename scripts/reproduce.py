@@ -23,9 +23,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from jaxtp import resources
 from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main
+from jaxtp.cli.eval import MAX_GAMMAS
 from jaxtp.config import PRESETS, TrainConfig, parse_overrides, preset
-from jaxtp.validation import ConfigError
+from jaxtp.validation import ConfigError, check_existing_dir, check_float32, check_int_range, check_out_dir
 
 # Cheaper report settings for the test preset (the optimum's LPs and the receding-horizon planner are the
 # costly part): the optimum only at gamma 0, a shorter planner.
@@ -36,11 +38,10 @@ ADAPTATION_PRESETS = ("tiny",)  # presets whose report runs the small adaptation
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog="reproduce.py", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default paper)")
-    p.add_argument("--out", type=Path, default=None, help="report directory (default results/<preset>, or --from DIR)")
+    p.add_argument("--out", default=None, help="report directory (default results/<preset>, or --from DIR)")
     p.add_argument(
         "--from",
         dest="from_dir",
-        type=Path,
         default=None,
         metavar="DIR",
         help="reuse the runs in DIR (DIR/runs/stationary and DIR/runs/moving); no training",
@@ -68,10 +69,11 @@ def _iterations_done(run_dir: Path) -> int:
 def _snapshot(run_dir: Path, iteration: int) -> Path:
     """Copy the checkpoint of ``iteration`` into ``<run>/snapshots/`` (atomically, by rename)."""
     from jaxtp.run import checkpoint as ckpt
+    from jaxtp.run.safe_paths import check_not_link
 
     src = run_dir / "checkpoints" / f"{ckpt.PREFIX}{iteration:06d}"
     ckpt.verify(src)
-    snaps = run_dir / "snapshots"
+    snaps = check_not_link(run_dir / "snapshots", "snapshot folder")
     snaps.mkdir(exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=snaps))
     shutil.copytree(src, tmp / "c")
@@ -81,7 +83,7 @@ def _snapshot(run_dir: Path, iteration: int) -> Path:
     return final
 
 
-def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
+def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool, preset_name: str | None = None) -> None:
     """Train (or resume) one run, keeping a snapshot of the early iteration on the way;
     ``progress``: a progress line on stderr."""
     from jaxtp.report.runs_view import early_iteration
@@ -91,7 +93,7 @@ def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
 
     def train(resume: bool, stop_after: int | None = None) -> None:
         bar = Progress(cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)) if progress else None
-        run_training(cfg, run_dir, resume=resume, stop_after=stop_after, progress_fn=bar)
+        run_training(cfg, run_dir, resume=resume, stop_after=stop_after, progress_fn=bar, preset=preset_name)
         if bar is not None:
             bar.close()
 
@@ -115,39 +117,58 @@ def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool) -> None:
     train(exists)
 
 
+def check_report_knobs(args) -> dict:
+    """The hidden report knobs, checked before any JAX import (``Settings.validate`` again later)."""
+    settings_kw: dict[str, Any] = dict(REPORT_SETTINGS.get(args.preset or "paper", {}))
+    if args.rh_iters is not None:
+        settings_kw["rh_iters"] = check_int_range("--rh-iters", args.rh_iters, 1)
+    if args.gamma_step is not None:
+        step = check_float32("--gamma-step", args.gamma_step, "dividing 180 degrees", lambda x: 0 < x <= 180)
+        if 180.0 % step != 0 or 360.0 / step + 1 > MAX_GAMMAS:
+            raise ConfigError(f"--gamma-step must divide 180 degrees into at most {MAX_GAMMAS} angles, got {step!r}")
+        settings_kw["gamma_step"] = step
+    return settings_kw
+
+
 def main(argv=None) -> int:
     t0 = time.time()
     args = build_parser().parse_args(argv)
     name = args.preset or "paper"
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     overrides = parse_overrides(args.override)
-    settings_kw = dict(REPORT_SETTINGS.get(name, {}))
-    if args.rh_iters is not None:
-        settings_kw["rh_iters"] = args.rh_iters
-    if args.gamma_step is not None:
-        settings_kw["gamma_step"] = args.gamma_step
+    settings_kw = check_report_knobs(args)
+    wall = {}
+    if args.from_dir is not None:
+        if overrides:
+            raise ConfigError("--override changes training and cannot be combined with --from")
+        from_dir = check_existing_dir(args.from_dir, "--from")
+        out = check_out_dir(args.out if args.out is not None else from_dir, "--out")
+        cfgs = None
+    else:
+        from_dir = None
+        cfgs = {r: preset(name, **{**overrides, "targets": r}) for r in ("stationary", "moving")}
+        for cfg in cfgs.values():
+            resources.check_fits(resources.estimate(cfg))
+        out = check_out_dir(args.out if args.out is not None else f"results/{name}", "--out")
 
     from jaxtp.report.build import build_report
     from jaxtp.report.data import Settings
     from jaxtp.report.runs_view import REGIMES, load_views, run_dirs
 
     settings = Settings(**settings_kw).validate()
-    wall = {}
-    if args.from_dir is not None:
-        if overrides:
-            raise ConfigError("--override changes training and cannot be combined with --from")
-        dirs = run_dirs(args.from_dir)
-        out = args.out or args.from_dir
-        label = f"{args.preset} (report settings), runs from {args.from_dir}" if args.preset else None
+    if from_dir is not None:
+        dirs = run_dirs(from_dir)
+        label = f"{args.preset} (report settings), runs from {from_dir}" if args.preset else None
     else:
-        cfgs = {r: preset(name, **{**overrides, "targets": r}) for r in REGIMES}
-        out = args.out or Path("results") / name
+        assert cfgs is not None
         dirs = {r: out / "runs" / r for r in REGIMES}
         from jaxtp.run.runner import TrainingStopped
 
         for r in REGIMES:
             t = time.time()
             try:
-                train_regime(cfgs[r], dirs[r], progress=not args.no_progress)
+                train_regime(cfgs[r], dirs[r], progress=not args.no_progress, preset_name=name)
             except TrainingStopped as exc:
                 print(f"stopped: {exc}", file=sys.stderr)
                 return getattr(exc, "exit_code", 3)

@@ -199,11 +199,11 @@ def adapt_main():
     "argv, shown",
     [
         (["--action-map", "1,2,2,4"], "--action-map '1,2,2,4' must be invertible"),
-        (["--action-map", "nan,0,0,1"], "must be finite"),
-        (["--action-map", "1,0,1"], "must be four comma-separated numbers"),
+        (["--action-map", "nan,0,0,1"], "--action-map must be a finite number"),
+        (["--action-map", "1,0,1"], "--action-map must be 4 comma-separated numbers"),
         (["--adapter", "magic"], "unknown adapter 'magic'"),
         (["--gamma", "inf"], "--gamma must be a finite number"),
-        (["--seeds", "0"], "--seeds must be at least 1"),
+        (["--seeds", "0"], "--seeds must be a positive integer"),
     ],
 )
 def test_adapt_script_bad_input(adapt_main, capsys, tmp_path, argv, shown):

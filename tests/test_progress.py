@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 
 import pytest
 
@@ -58,4 +57,4 @@ def test_json_lines_one_object_per_iteration():
     log(4, {**ROW, "iteration": 4, "policy_loss": float("nan")})
     lines = out.getvalue().splitlines()
     assert [json.loads(x)["iteration"] for x in lines] == [3, 4]
-    assert json.loads(lines[0]) == ROW and math.isnan(json.loads(lines[1])["policy_loss"])
+    assert json.loads(lines[0]) == ROW and json.loads(lines[1])["policy_loss"] is None

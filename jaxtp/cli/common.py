@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import sys
 import traceback
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
-from jaxtp.validation import ConfigError
+from jaxtp.validation import ConfigError, check_finite_tree
 
 USER_ERRORS = (ConfigError, ValueError, FileNotFoundError, NotADirectoryError, PermissionError, OSError)
 
@@ -20,8 +21,22 @@ class ArgumentParser(argparse.ArgumentParser):
     """argparse with exit status 2 and a single-line message for unknown flags and values."""
 
     def error(self, message: str):  # pragma: no cover - argparse calls this
+        message = " ".join(message.split())  # a value with a line break stays on the line
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
+
+
+def json_text(payload: Any, what: str = "the result", indent: int | None = None) -> str:
+    """``payload`` as strict JSON (never ``NaN`` or ``Infinity``): a non-finite number raises
+    ``ConfigError`` naming its key path, which ``run_main`` turns into exit 2 with one line."""
+    check_finite_tree(what, payload)
+    return json.dumps(payload, allow_nan=False, indent=indent)
+
+
+def print_json(payload: Any, what: str = "the result") -> None:
+    """One strict JSON object on one line of stdout (see ``json_text``)."""
+    sys.stdout.write(json_text(payload, what) + "\n")
+    sys.stdout.flush()
 
 
 def add_debug_flag(parser: argparse.ArgumentParser) -> None:
@@ -72,4 +87,12 @@ def run_main(main: Callable[[Sequence[str] | None], int | None], argv: Sequence[
     except KeyboardInterrupt:
         sys.stderr.write("interrupted\n")
         raise SystemExit(130) from None
+    except (MemoryError, RuntimeError) as exc:  # the resource estimate's safety net
+        if not isinstance(exc, MemoryError) and "RESOURCE_EXHAUSTED" not in str(exc):
+            raise
+        if debug:
+            traceback.print_exc()
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        sys.stderr.write(f"error: out of memory ({' '.join(first.split())[:200]}); see train.py --dry-run\n")
+        raise SystemExit(2) from None
     raise SystemExit(code or 0)

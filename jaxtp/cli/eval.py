@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
@@ -19,14 +18,15 @@ import numpy as np
 
 from jaxtp.cli.common import add_debug_flag
 from jaxtp.report.gamma_plot import sweep_mean, write_sweep_csv
-from jaxtp.report.tables import ensure_out_dir, write_eval_csv
-from jaxtp.validation import ConfigError
+from jaxtp.report.tables import write_eval_csv
+from jaxtp.validation import check_angle_deg, check_out_dir, check_seed, parse_float_list
 
 if TYPE_CHECKING:
     from jaxtp.controller import Controller
 
 VALUE_FLAGS = ("--gamma", "--gammas", "--action-map")
 SWEEP_STEP_DEG = 15.0
+MAX_GAMMAS = 1000  # one compiled sweep holds every angle's 16 episodes (~0.3 MB each)
 
 
 def join_negative_values(argv: Sequence[str], flags: Sequence[str] = VALUE_FLAGS) -> list[str]:
@@ -44,34 +44,16 @@ def join_negative_values(argv: Sequence[str], flags: Sequence[str] = VALUE_FLAGS
 
 
 def parse_gamma(text: str, name: str = "gamma") -> float:
-    """One rotation in degrees from a string; raises ``ConfigError`` naming the value unless it
-    is a finite number."""
-    raw = str(text).strip()
-    try:
-        value = float(raw)
-    except ValueError:
-        raise ConfigError(f"{name} must be a number of degrees, got {text!r}") from None
-    if not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number of degrees, got {text!r}")
-    return value
+    """One rotation in degrees from a string; ``ConfigError`` naming the value unless it is a
+    finite float32 number within +-360 degrees (``jaxtp.validation.check_angle_deg``)."""
+    return check_angle_deg(name, str(text))
 
 
 def parse_gammas(text: str, name: str = "gammas") -> np.ndarray:
     """A comma-separated list of rotations in degrees (``"-90,0,45.5"``) as a float32 array
-    ``[G]``. Raises ``ConfigError`` naming the bad item for empty lists, empty items,
-    non-numbers and non-finite values."""
-    raw = str(text).strip()
-    if not raw:
-        raise ConfigError(f"{name} must be a comma-separated list of degrees, got {text!r}")
-    values = []
-    for item in raw.split(","):
-        if not item.strip():
-            raise ConfigError(f"{name} has an empty item in {text!r}")
-        try:
-            values.append(parse_gamma(item, name))
-        except ConfigError:
-            raise ConfigError(f"{name} must be finite numbers of degrees, got {item.strip()!r} in {text!r}") from None
-    return np.asarray(values, dtype=np.float32)
+    ``[G]``, at most ``MAX_GAMMAS``. Raises ``ConfigError`` naming the bad item for empty lists,
+    empty items, non-numbers and values ``parse_gamma`` refuses."""
+    return np.asarray(parse_float_list(name, text, MAX_GAMMAS, check_angle_deg), dtype=np.float32)
 
 
 def add_eval_arguments(
@@ -105,16 +87,9 @@ def parse_action_map(text: str | None, name: str = "--action-map") -> tuple | No
     naming the value unless it is four finite numbers of an invertible map."""
     if text is None:
         return None
-    items = [t.strip() for t in str(text).split(",")]
-    try:
-        values = [float(t) for t in items]
-    except ValueError:
-        values = []
-    if len(values) != 4:
-        raise ConfigError(f"{name} must be four comma-separated numbers m11,m12,m21,m22, got {text!r}")
-    from jaxtp.validation import check_action_map
+    from jaxtp.validation import check_action_map, parse_matrix2x2
 
-    arr = check_action_map(np.reshape(values, (2, 2)), f"{name} {text!r}")
+    arr = check_action_map(parse_matrix2x2(name, text), f"{name} {text!r}")
     return tuple(map(tuple, arr.tolist()))
 
 
@@ -139,6 +114,12 @@ class EvalOptions:
             env_params = env_params.replace(action_map=np.asarray(self.action_map, np.float32))
         return env_params
 
+    def prepare_out(self) -> None:
+        """Create ``--out`` and prove it writable (before the evaluation, so no result is lost
+        to an unwritable folder)."""
+        if self.out_dir is not None:
+            check_out_dir(self.out_dir, "--out", create=True)
+
     def sweep_gammas(self) -> np.ndarray | None:
         """The swept angles ``[G]`` float32 (``--sweep``: -180..180 in 15 degree steps), or None."""
         if self.sweep:
@@ -147,21 +128,15 @@ class EvalOptions:
         return self.gammas
 
 
-def check_seed(seed) -> None:
-    if seed is not None and not 0 <= seed < 2**32:  # larger seeds wrap silently in JAX's 32-bit keys
-        raise ConfigError(f"--seed must be an integer in [0, 2**32), got {seed}")
-
-
 def eval_options(args) -> EvalOptions:
-    """Validate the common flags (before any JAX work); ``ConfigError`` names the bad value."""
+    """Validate the common flags (before any JAX work; nothing is written: ``prepare_out``
+    creates ``--out``); ``ConfigError`` names the bad value."""
     gamma = parse_gamma(args.gamma, "--gamma")
     gammas = parse_gammas(args.gammas, "--gammas") if args.gammas is not None else None
-    check_seed(args.seed)
-    out_dir = ensure_out_dir(args.out) if args.out is not None else None
+    seed = None if args.seed is None else check_seed("--seed", args.seed)
+    out_dir = check_out_dir(args.out, "--out") if args.out is not None else None
     action_map = parse_action_map(args.action_map)
-    return EvalOptions(
-        gamma, gammas, bool(args.sweep), not args.no_noise, args.seed, out_dir, bool(args.json), action_map
-    )
+    return EvalOptions(gamma, gammas, bool(args.sweep), not args.no_noise, seed, out_dir, bool(args.json), action_map)
 
 
 # ------------------------------------------------------------------------------------------

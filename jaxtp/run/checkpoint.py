@@ -15,8 +15,10 @@ a valid checkpoint whose arrays do not fit the run (another config) raises ``Che
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
 import os
 import re
 import shutil
@@ -28,6 +30,8 @@ from typing import Any, Callable
 import jax
 import numpy as np
 from flax import serialization
+
+from jaxtp.run.safe_paths import LinkRefused, check_not_link, read_bytes, remove_tree
 
 STATE_FILE = "state.msgpack"
 MANIFEST_FILE = "manifest.json"
@@ -47,6 +51,19 @@ class CheckpointMismatch(CheckpointError):
 
 class CheckpointWarning(UserWarning):
     """A damaged checkpoint was skipped in favour of an older one."""
+
+
+@contextlib.contextmanager
+def warnings_as_log(logger: logging.Logger):
+    """While active, warnings (a damaged checkpoint skipped, ...) become one log line each on
+    ``logger`` instead of Python's multi-line warning text."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CheckpointWarning)
+        try:
+            yield
+        finally:
+            for w in caught:
+                logger.warning("%s", " ".join(str(w.message).split()))
 
 
 def _fsync_dir(path: Path) -> None:
@@ -73,7 +90,23 @@ def _remove_scratch(ckpt_dir: Path) -> None:
     """Temporary directories of a writer that was killed mid-save (only one writer: the lock)."""
     for p in ckpt_dir.iterdir():
         if p.name.startswith(_SCRATCH):
-            shutil.rmtree(p, ignore_errors=True)
+            _discard(p)
+
+
+def _discard(path: Path) -> None:
+    """Remove a checkpoint folder (a link: the link only); errors ignored, as for stale ones."""
+    try:
+        remove_tree(path)
+    except OSError:
+        pass
+
+
+def _checkpoint_dir(ckpt_dir: Path) -> Path:
+    """``ckpt_dir`` unless it is a symbolic link (``CheckpointError``: never followed)."""
+    try:
+        return check_not_link(Path(ckpt_dir), "checkpoint folder")
+    except LinkRefused as exc:
+        raise CheckpointError(str(exc)) from None
 
 
 def save(
@@ -93,7 +126,7 @@ def save(
     read-only directory) nothing of the new checkpoint remains and the older ones are intact."""
     if keep < 1:
         raise ValueError(f"keep must be at least 1, got {keep}")
-    ckpt_dir = Path(ckpt_dir)
+    ckpt_dir = _checkpoint_dir(ckpt_dir)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     _remove_scratch(ckpt_dir)
     blob = serialization.to_bytes(state)
@@ -116,39 +149,41 @@ def save(
         _fsync_dir(tmp)
         if before_publish is not None:
             before_publish(iteration)
-        if final.exists():  # re-saving an iteration (after a fallback): move the old one aside first
+        if os.path.lexists(final):  # re-saving an iteration (after a fallback): move the old one aside first
             old = ckpt_dir / f".old-{final.name}"
-            shutil.rmtree(old, ignore_errors=True)
+            _discard(old)
             os.rename(final, old)
         os.rename(tmp, final)
         _fsync_dir(ckpt_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None and not final.exists():
+        if old is not None and not os.path.lexists(final):
             os.rename(old, final)
         raise
     if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+        _discard(old)
     for stale in list_checkpoints(ckpt_dir)[:-keep]:
-        shutil.rmtree(stale, ignore_errors=True)
+        _discard(stale)
     return final
 
 
 def list_checkpoints(ckpt_dir: Path) -> list[Path]:
-    """Checkpoint directories, oldest first (temporary ones excluded)."""
-    ckpt_dir = Path(ckpt_dir)
+    """Checkpoint directories, oldest first (temporary ones and symbolic links excluded: a link
+    is never followed). ``CheckpointError`` when ``ckpt_dir`` itself is a link."""
+    ckpt_dir = _checkpoint_dir(ckpt_dir)
     if not ckpt_dir.is_dir():
         return []
-    return sorted(p for p in ckpt_dir.iterdir() if p.is_dir() and _NAME.match(p.name))
+    return sorted(p for p in ckpt_dir.iterdir() if _NAME.match(p.name) and p.is_dir() and not p.is_symlink())
 
 
 def _load(path: Path) -> tuple[dict, bytes]:
     path = Path(path)
     try:
-        manifest = json.loads((path / MANIFEST_FILE).read_text())
-        blob = (path / STATE_FILE).read_bytes()
-    except (OSError, ValueError) as exc:
-        raise CheckpointError(f"checkpoint {path} is unreadable: {exc}") from None
+        check_not_link(path, "checkpoint")
+        manifest = json.loads(read_bytes(path / MANIFEST_FILE, "checkpoint file"))
+        blob = read_bytes(path / STATE_FILE, "checkpoint file")
+    except (OSError, ValueError, RecursionError) as exc:
+        raise CheckpointError(f"checkpoint {path} is unreadable: {' '.join(str(exc).split())}") from None
     if not isinstance(manifest, dict) or manifest.get("manifest_sha256") != _manifest_digest(manifest):
         raise CheckpointError(f"checkpoint {path} is damaged (manifest checksum mismatch)")
     if len(blob) != manifest.get("bytes") or hashlib.sha256(blob).hexdigest() != manifest.get("sha256"):

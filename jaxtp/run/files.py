@@ -10,12 +10,19 @@ import dataclasses
 import io
 import json
 import os
+import shlex
 from pathlib import Path
 
 from jaxtp.config import TrainConfig
-from jaxtp.validation import ConfigError
+from jaxtp.run.safe_paths import read_bytes
+from jaxtp.validation import ConfigError, check_int_range
 
 RESUMABLE_FIELDS = ("iterations", "max_bad_updates")  # may differ when a run is resumed
+
+
+def resume_command(run_dir: Path) -> str:
+    """The command that resumes ``run_dir``, its path shell-quoted."""
+    return f"python scripts/train.py --out {shlex.quote(str(run_dir))} --resume"
 
 
 class RunWriteError(OSError):
@@ -36,16 +43,21 @@ def writing(what: str, run_dir: Path):
         reason = exc.strerror or str(exc) or type(exc).__name__
         raise RunWriteError(
             f"cannot write {what} in {run_dir}: {reason}; the checkpoints already in "
-            f"{Path(run_dir) / 'checkpoints'} are intact; fix it, then resume with: "
-            f"python scripts/train.py --out {run_dir} --resume"
+            f"{Path(run_dir) / 'checkpoints'} are intact; fix it, then resume with: {resume_command(run_dir)}"
         ) from exc
 
 
 def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``path`` through a temporary file and a rename: the rename replaces a symbolic link
+    at ``path`` instead of writing through it, and the temporary file is created anew
+    (``O_EXCL | O_NOFOLLOW``), so no file outside the run directory is ever written."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
+    if os.path.lexists(tmp):
+        os.unlink(tmp)  # a leftover (or a planted link): removed, never followed
     try:
-        with open(tmp, "w", newline="") as f:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+        with os.fdopen(fd, "w", newline="") as f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:
@@ -53,27 +65,41 @@ def atomic_write_text(path: Path, text: str) -> None:
         raise
 
 
-def save_config(run_dir: Path, cfg: TrainConfig, n_seeds: int) -> None:
-    atomic_write_text(
-        Path(run_dir) / "config.json", json.dumps({"config": cfg.to_dict(), "seeds": max(n_seeds, 1)}, indent=2)
-    )
+def save_config(run_dir: Path, cfg: TrainConfig, n_seeds: int, preset: str | None = None) -> None:
+    """``config.json``: ``{"config": {...}, "seeds": S[, "preset": name]}``."""
+    data: dict = {"config": cfg.to_dict(), "seeds": max(n_seeds, 1)}
+    if preset is not None:
+        data["preset"] = preset
+    atomic_write_text(Path(run_dir) / "config.json", json.dumps(data, indent=2))
 
 
-def load_config(run_dir: Path) -> tuple[TrainConfig, int]:
-    """``(config, seeds)`` of an existing run directory; ``ConfigError`` when it holds none."""
+def load_run_info(run_dir: Path, flag: str | None = None) -> tuple[TrainConfig, int, str | None]:
+    """``(config, seeds, preset or None)`` of an existing run directory; ``ConfigError`` (naming
+    ``flag``, e.g. ``--out``, when given) when it holds none or a broken one."""
     run_dir = Path(run_dir)
     path = run_dir / "config.json"
+    where = f"{flag}: " if flag else ""
     if not run_dir.exists():
-        raise ConfigError(f"run directory {run_dir} does not exist")
+        raise ConfigError(f"{where}run directory {run_dir} does not exist")
     if not run_dir.is_dir():
-        raise ConfigError(f"{run_dir} is not a directory")
+        raise ConfigError(f"{where}{run_dir} is not a directory")
     if not path.is_file():
-        raise ConfigError(f"{run_dir} is not a training run (no config.json)")
+        raise ConfigError(f"{where}{run_dir} is not a training run (no config.json)")
     try:
-        data = json.loads(path.read_text())
-        return TrainConfig(**data["config"]), int(data["seeds"])
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(f"{path} is not a valid run config: {exc}") from None
+        data = json.loads(read_bytes(path, "config.json"))
+        preset = data.get("preset")
+        if preset is not None and not isinstance(preset, str):
+            raise TypeError(f"preset must be a name, got {preset!r}")
+        seeds = check_int_range("seeds", data["seeds"], 1)
+        return TrainConfig(**data["config"]), seeds, preset
+    except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
+        raise ConfigError(f"{path} is not a valid run config: {' '.join(str(exc).split())}") from None
+
+
+def load_config(run_dir: Path, flag: str | None = None) -> tuple[TrainConfig, int]:
+    """``(config, seeds)`` of an existing run directory; ``ConfigError`` when it holds none."""
+    cfg, seeds, _ = load_run_info(run_dir, flag)
+    return cfg, seeds
 
 
 def config_difference(saved: dict, requested: TrainConfig) -> str | None:

@@ -60,7 +60,12 @@ class RunLock:
         if fcntl is None:
             return False
         for _ in range(10):
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:  # O_NOFOLLOW: a planted link never makes the lock write (truncate) a file elsewhere
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+            except OSError as exc:
+                if self.path.is_symlink():
+                    raise ConfigError(f"lock file {self.path} is a symbolic link; a run never follows links") from None
+                raise exc
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:

@@ -9,6 +9,7 @@ rewritten in place on a terminal). ``JsonLines``: one JSON object per iteration.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from typing import IO
@@ -55,14 +56,15 @@ class Progress:
 
 
 class JsonLines:
-    """``{"iteration": I, <metric>: value, ...}`` per iteration, one line each (non-finite
-    numbers as JSON's ``NaN``/``Infinity``, as Python's ``json`` writes them)."""
+    """``{"iteration": I, <metric>: value, ...}`` per iteration, one line each, strict JSON: a
+    non-finite number (the policy loss before ``policy_delay``, a skipped update) is ``null``."""
 
     def __init__(self, stream: IO[str] | None = None):
         self.stream = sys.stderr if stream is None else stream
 
     def __call__(self, iteration: int, metrics: dict) -> None:
-        self.stream.write(json.dumps({**metrics, "iteration": iteration}) + "\n")
+        row = {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in metrics.items()}
+        self.stream.write(json.dumps({**row, "iteration": iteration}, allow_nan=False) + "\n")
         self.stream.flush()
 
     def close(self) -> None:

@@ -8,6 +8,7 @@ lock or the signal handling.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,8 @@ from jaxtp.run import checkpoint as ckpt
 from jaxtp.run.files import load_config
 from jaxtp.train import initial_state
 from jaxtp.validation import ConfigError
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -48,7 +51,8 @@ def load_run(run_dir) -> SavedRun:
     cfg, seeds = load_config(run_dir)
     template = initial_state(cfg, seeds if seeds > 1 else 0)
     try:
-        state, manifest, path = ckpt.restore_latest(run_dir / "checkpoints", template)
+        with ckpt.warnings_as_log(log):  # a damaged checkpoint: one warning line, then the older one
+            state, manifest, path = ckpt.restore_latest(run_dir / "checkpoints", template)
     except ckpt.CheckpointError as exc:
         raise ConfigError(f"{run_dir} holds no usable checkpoint: {exc}") from None
     return SavedRun(run_dir, cfg, seeds, state, manifest["metrics"], path)

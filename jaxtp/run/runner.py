@@ -23,16 +23,15 @@ import json
 import logging
 import math
 import os
-import shutil
 import tempfile
 import time
-import warnings
 from pathlib import Path
 from typing import Callable
 
 import jax
 import numpy as np
 
+from jaxtp import resources
 from jaxtp.baselines.lqr import LQRController
 from jaxtp.config import TrainConfig
 from jaxtp.evaluate import evaluate_both, evaluation_key
@@ -42,15 +41,17 @@ from jaxtp.run.files import (
     atomic_write_text,
     check_resume_config,
     config_difference,
-    load_config,
+    load_run_info,
+    resume_command,
     save_config,
     write_metrics_csv,
     writing,
 )
 from jaxtp.run.lock import RunLock
+from jaxtp.run.safe_paths import remove_tree
 from jaxtp.run.signals import StopFlag
 from jaxtp.train import initial_state, jit_iteration
-from jaxtp.validation import ConfigError
+from jaxtp.validation import ConfigError, check_int_range
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +71,7 @@ class TrainingStopped(RuntimeError):
 
 
 def resume_hint(run_dir: Path) -> str:
-    return f"python scripts/train.py --out {run_dir} --resume"
+    return resume_command(run_dir)
 
 
 def lqr_reference(cfg: TrainConfig, state, n_seeds: int) -> list[dict]:
@@ -127,10 +128,9 @@ def bad_update_message(cfg: TrainConfig, rows: list[dict], iteration: int) -> st
 
 def _check_options(n_seeds, keep, checkpoint_every, stop_after) -> None:
     for name, value in (("--seeds", n_seeds), ("--keep", keep), ("--checkpoint-every", checkpoint_every)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ConfigError(f"{name} must be an integer of at least 1, got {value!r}")
-    if stop_after is not None and (not isinstance(stop_after, int) or stop_after < 0):
-        raise ConfigError(f"stop_after must be a non-negative integer, got {stop_after!r}")
+        check_int_range(name, value, 1, what="an integer of at least 1")
+    if stop_after is not None:
+        check_int_range("stop_after", stop_after, 0)
 
 
 def _fault_hooks():
@@ -151,7 +151,7 @@ def _prepare_dir(run_dir: Path) -> None:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise ConfigError(f"run directory {run_dir} is not writable: {exc.strerror or exc}") from None
+        raise ConfigError(f"--out: run directory {run_dir} is not writable: {exc.strerror or exc}") from None
 
 
 def _restore(cfg: TrainConfig, n_seeds: int, run_dir: Path, template):
@@ -169,31 +169,36 @@ def _restore(cfg: TrainConfig, n_seeds: int, run_dir: Path, template):
             raise ConfigError(f"cannot resume: {diff} in checkpoint iteration {manifest['iteration']}")
         if info.get("seeds", max(n_seeds, 1)) != max(n_seeds, 1):
             raise ConfigError(f"cannot resume: --seeds {n_seeds} here but {info['seeds']} in the checkpoints")
+        _check_not_shortened(cfg, manifest["iteration"], run_dir)
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ckpt.CheckpointWarning)
+    with ckpt.warnings_as_log(log):
         try:
             state, manifest, path = ckpt.restore_latest(ckpt_dir, template, check=compatible)
         except ckpt.CheckpointMismatch as exc:
             raise ConfigError(f"cannot resume: {exc}") from None
-    for w in caught:
-        log.warning("%s", w.message)
     for newer in (p for p in ckpt.list_checkpoints(ckpt_dir) if p.name > path.name):
         aside = newer.with_name(f".damaged-{newer.name}")
         with writing(f"checkpoint directory {ckpt_dir}", run_dir):
-            if aside.exists():
-                shutil.rmtree(aside)
+            remove_tree(aside)  # a link there is removed, never followed
             os.rename(newer, aside)
         log.warning("moved damaged %s aside to %s", newer.name, aside.name)
     log.info("resuming from %s (iteration %s)", path, manifest["iteration"])
     return state, manifest["metrics"]
 
 
+def _check_not_shortened(cfg: TrainConfig, done: int, run_dir: Path) -> None:
+    if done > cfg.iterations:
+        raise ConfigError(
+            f"cannot resume: --iterations {cfg.iterations} is below the {done} iterations already done in "
+            f"{run_dir} (a resume may extend a run, not shorten it)"
+        )
+
+
 def _start(cfg: TrainConfig, run_dir: Path, n_seeds: int, resume: bool):
     """Under the lock: check a resume against the saved run, or refuse to overwrite one; the
     ``(state, rows)`` to continue from."""
     if resume:
-        saved_cfg, saved_seeds = load_config(run_dir)
+        saved_cfg, saved_seeds, _ = load_run_info(run_dir, "--out")
         check_resume_config(saved_cfg, cfg)
         if saved_seeds != max(n_seeds, 1):
             raise ConfigError(f"cannot resume: --seeds {n_seeds} here but {saved_seeds} in the saved run")
@@ -214,31 +219,38 @@ def run_training(
     checkpoint_every: int = 1,
     progress_fn: ProgressFn | None = None,
     stop_after: int | None = None,
+    preset: str | None = None,
 ) -> dict:
     """Train (or resume) ``cfg`` in ``run_dir``; returns the ``final.json`` dict.
 
     ``n_seeds > 1`` trains seeds ``cfg.seed .. cfg.seed + n_seeds - 1`` in one vmapped program.
     ``progress_fn(iteration, metrics)`` is called after each iteration is written, with the
     iterations done and that iteration's ``metrics.csv`` row (of the last seed; every seed's row
-    is in the file). ``stop_after`` stops (with a checkpoint) after that many iterations in total.
+    is in the file). ``stop_after`` stops (with a checkpoint) after that many iterations in total;
+    ``final.json`` is written only once ``cfg.iterations`` are done, so it always agrees with
+    ``config.json``. A signal during the last iteration lets the run finish. ``preset`` (the
+    preset's name) is recorded in ``config.json``. Nothing is written before the config, the
+    options and the resource estimate (``jaxtp.resources``) are accepted.
     Raises ``ConfigError`` for bad input, ``RunWriteError`` when a file cannot be written and
     ``TrainingStopped`` on a signal or repeated non-finite updates."""
     run_dir = Path(run_dir)
     _check_options(n_seeds, keep, checkpoint_every, stop_after)
+    resources.check_fits(resources.estimate(cfg, n_seeds))
     loss_hook, before_publish = _fault_hooks()
     if resume:
-        load_config(run_dir)  # a clear error before creating anything
+        preset = preset or load_run_info(run_dir, "--out")[2]  # a clear error before creating anything
     _prepare_dir(run_dir)
     vmapped = n_seeds if n_seeds > 1 else 0
     ckpt_dir = run_dir / "checkpoints"
     with RunLock(run_dir), StopFlag() as stop:
         state, rows = _start(cfg, run_dir, n_seeds, resume)
         start = int(np.max(np.asarray(state.iteration)))
+        _check_not_shortened(cfg, start, run_dir)
         end = cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)
         with writing("config.json and metrics.csv", run_dir):
-            save_config(run_dir, cfg, n_seeds)
+            save_config(run_dir, cfg, n_seeds, preset)
             write_metrics_csv(run_dir / "metrics.csv", rows)  # never ahead of the checkpoint
-            if start < end:
+            if start < cfg.iterations:
                 (run_dir / "final.json").unlink(missing_ok=True)
         info = {"config": cfg.to_dict(), "seeds": max(n_seeds, 1)}
         lqr = lqr_reference(cfg, state, vmapped)
@@ -267,19 +279,22 @@ def run_training(
                     progress_fn(it + 1, dict(rows[-1]))
                 if message:
                     raise TrainingStopped(f"{message}; the checkpoints in {ckpt_dir} are intact", EXIT_NONFINITE)
-                if signum:
+                if signum and it + 1 < end:
                     raise TrainingStopped(
                         f"stopped by {stop.name} after iteration {it + 1} (checkpoint written); "
                         f"resume with: {resume_hint(run_dir)}",
                         128 + signum,
                     )
+                if signum:
+                    log.warning("%s arrived during the last iteration; the run is finished", stop.name)
+            final = summarize(rows, max(n_seeds, 1), wall_before + time.time() - t_run) if rows else {}
+            if end == cfg.iterations:
+                with writing("final.json", run_dir):
+                    atomic_write_text(run_dir / "final.json", json.dumps(final, indent=2))
         except KeyboardInterrupt:  # a second signal: the newest complete checkpoint stands
             newest = ckpt.list_checkpoints(ckpt_dir)
             where = f"newest checkpoint {newest[-1].name}" if newest else "no checkpoint yet"
             raise TrainingStopped(
                 f"interrupted during iteration {it + 1} ({where}); resume with: {resume_hint(run_dir)}", 130
             ) from None
-        final = summarize(rows, max(n_seeds, 1), wall_before + time.time() - t_run) if rows else {}
-        with writing("final.json", run_dir):
-            atomic_write_text(run_dir / "final.json", json.dumps(final, indent=2))
         return final
