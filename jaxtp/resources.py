@@ -9,7 +9,7 @@ steps x step cost``. ``check_fits`` refuses a config whose peak exceeds the memo
 whose time exceeds ``$JAXTP_TIME_LIMIT_S``, naming the biggest term. Pure Python: no JAX import.
 
 The constants are measured on the development machine (2 vCPU Xeon, jax 0.10.2): the runtime
-is the peak RSS of a ``tiny`` run (whose arrays are a few MB), the throughput the paper
+is the peak RSS of a ``tiny`` run that compiles its programs (whose arrays are a few MB), the throughput the paper
 iteration's (17.6 TFLOP in 115 s, ``benchmarks/results.json``), the step cost a ``tiny``
 iteration's (4490 sequential scan steps in 0.28 s). ``tests/test_resources.py`` holds the
 estimate against measured peak RSS (README: within a factor 1.5); for the paper preset it gives
@@ -27,7 +27,9 @@ from jaxtp import flops
 from jaxtp.config import TrainConfig
 from jaxtp.validation import ConfigError, check_int_range, check_seed
 
-RUNTIME_BYTES = 700 * 2**20  # Python, JAX, XLA and the compiled programs (peak RSS of a tiny run)
+# Python, JAX, XLA and compiling the programs: the peak RSS of a tiny run that compiles (no warm
+# persistent compilation cache: 1.10-1.18 GB measured; with a warm cache it peaks at ~0.7 GB)
+RUNTIME_BYTES = 1150 * 2**20
 VM_OVERHEAD_BYTES = 2 * 2**30  # address space beyond RSS (VmPeak - peak RSS: 1.4 GB tiny, 1.8 GB mid-sized)
 PEAK_FLOPS = 150e9  # achieved matmul throughput of a paper iteration ($JAXTP_GFLOPS overrides)
 STEP_S = 60e-6  # cost of one sequential scan step, beyond its FLOPs

@@ -120,7 +120,9 @@ def test_estimate_against_measured_peak_rss(name, tmp_path):
         capture_output=True,
         text=True,
         timeout=900,
-        env={k: v for k, v in os.environ.items() if not k.startswith("JAXTP_")},
+        # an empty compilation cache: the run compiles, as the estimate's runtime term assumes
+        env={k: v for k, v in os.environ.items() if not k.startswith("JAXTP_")}
+        | {"JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax_cache")},
     )
     code, peak = map(int, res.stdout.split())
     assert code == 0, res.stderr
