@@ -11,10 +11,11 @@ from typing import cast
 import jax
 import jax.numpy as jnp
 
+from jaxtp import imagine_fm
 from jaxtp.config import TrainConfig
 from jaxtp.losses import gaussian_nll, policy_loss
 from jaxtp.memory import Episodes
-from jaxtp.models import TransitionModel, make_policy, sample_action, sample_next
+from jaxtp.models import TransitionModel, make_policy, sample_action, sample_next, transition_fm
 from jaxtp.models.gru_scan import gru_scan
 
 
@@ -22,6 +23,19 @@ def transition_model(cfg: TrainConfig) -> TransitionModel:
     return TransitionModel(
         cfg.transition_hidden, cfg.transition_hidden, dtype=jnp.dtype(cfg.matmul_dtype), delta_scale=cfg.delta_scale
     )
+
+
+def feature_major(cfg: TrainConfig) -> bool:
+    """Whether the transition model's teacher-forced passes run feature-major (``[features,
+    batch]``, ``jaxtp.models.transition_fm``): the bf16 path, whose dots are fast only in that
+    layout. float32 keeps the batch-major path."""
+    return cfg.matmul_dtype != "float32"
+
+
+def feature_major_policy(cfg: TrainConfig) -> bool:
+    """Whether Algorithm 3's imagination runs feature-major (``jaxtp.imagine_fm``): the bf16
+    path with the MLP policy (a GRU policy keeps the batch-major path)."""
+    return feature_major(cfg) and cfg.policy_arch == "mlp"
 
 
 def policy_model(cfg: TrainConfig):
@@ -83,9 +97,21 @@ def transition_loss(params, cfg: TrainConfig, episodes: Episodes, key):
         episodes = windows(episodes, starts, cfg.transition_window)
     ys, us = _tm(episodes.obs[:, :-1]), _tm(episodes.action)
     y_next = _tm(episodes.obs[:, 1:])
-    _, mu, logvar = teacher_forced(transition_model(cfg), params, ys, us)
+    if feature_major(cfg):  # [T, 4, B]: the loss is a mean over every axis, so the layout does not matter
+        ys, us, y_next = (jnp.swapaxes(a, 1, 2) for a in (ys, us, y_next))
+        mu, logvar = _teacher_forced_fm(params, cfg, ys, us)
+    else:
+        _, mu, logvar = teacher_forced(transition_model(cfg), params, ys, us)
     mean = ys + mu
     return gaussian_nll(mean, logvar, y_next, cfg.nll_eps), jnp.mean((mean - y_next) ** 2)
+
+
+def _teacher_forced_fm(params, cfg: TrainConfig, ys, us):
+    """``teacher_forced`` feature-major: ``ys [L, 4, B]``, ``us [L, 2, B]`` -> ``(mu, logvar)``
+    ``[L, 4, B]`` (``jaxtp.models.transition_fm``)."""
+    h0 = jnp.zeros((cfg.transition_hidden, ys.shape[2]), jnp.float32)
+    o = transition_fm.sequence(params, h0, jnp.concatenate([ys, us], 1), cfg.matmul_dtype)
+    return transition_fm.outputs(o, cfg.delta_scale)
 
 
 def rollout_starts(cfg: TrainConfig, key, batch: int):
@@ -96,21 +122,37 @@ def rollout_starts(cfg: TrainConfig, key, batch: int):
     return jnp.broadcast_to(jnp.asarray(cfg.rollout_starts, jnp.int32), (batch, len(cfg.rollout_starts)))
 
 
-def imagined_loss(policy_params, transition_params, cfg: TrainConfig, episodes: Episodes, key):
+def rollout_warm_up(transition_params, cfg: TrainConfig, win: Episodes):
+    """upsilon's teacher-forced warm-up on the first ``w`` recorded steps of rollout windows
+    ``win [n, >= w+1, ...]``: ``(h [n, H], mu [n, 4], logvar [n, 4])`` predicting step ``w``."""
+    if feature_major_policy(cfg):
+        return imagine_fm.warm_up(transition_params, cfg, win)
+    w = cfg.warmup_steps
+    return warm_up(transition_model(cfg), transition_params, _tm(win.obs)[:w], _tm(win.action)[:w])
+
+
+def imagined_loss(policy_params, transition_params, cfg: TrainConfig, episodes: Episodes, key, warm=None):
     """Algorithm 3's loss: warm both models up on ``w`` recorded steps, then let ``pi`` act on
     the imagined state for ``r`` steps while ``upsilon`` predicts; compare every imagined state
-    with the recorded target of its step. Gradients reach ``pi`` through ``upsilon``."""
+    with the recorded target of its step. Gradients reach ``pi`` through ``upsilon``.
+
+    ``warm``: the rollouts' ``rollout_warm_up`` when already computed (``jaxtp.warm_cache``);
+    the loss is the same bit for bit."""
     w, r = cfg.warmup_steps, cfg.unroll_steps
     k_start, k_first, k_steps = jax.random.split(key, 3)
     B = episodes.obs.shape[0]
     win = windows(episodes, rollout_starts(cfg, k_start, B), w + r)  # [B*R, w+r+1, ...]
-    obs, target, action = _tm(win.obs), _tm(win.target), _tm(win.action)
-    tmodel, pmodel = transition_model(cfg), policy_model(cfg)
-    tv, pv = {"params": transition_params}, {"params": policy_params}
+    if feature_major_policy(cfg):
+        return imagine_fm.imagined_loss(policy_params, transition_params, cfg, win, k_first, k_steps, warm)
+    obs, target = _tm(win.obs), _tm(win.target)
+    pmodel = policy_model(cfg)
+    tmodel, tv, pv = transition_model(cfg), {"params": transition_params}, {"params": policy_params}
     n = obs.shape[1]
 
     # Warm-up of upsilon on recorded (y, u): independent of pi, so no gradient is needed.
-    h, mu, logvar = jax.lax.stop_gradient(warm_up(tmodel, transition_params, obs[:w], action[:w]))
+    if warm is None:
+        warm = rollout_warm_up(transition_params, cfg, win)
+    h, mu, logvar = jax.lax.stop_gradient(warm)
     x_hat = sample_next(k_first, obs[w - 1], mu, logvar, cfg.imagine_sample_transition)
 
     p_carry = pmodel.initialize_carry((n,))
@@ -145,8 +187,13 @@ def autoregressive_mse(transition_params, cfg: TrainConfig, episodes: Episodes, 
     model = transition_model(cfg)
     v = {"params": transition_params}
     ys, us, y_next = _tm(episodes.obs[:, :-1]), _tm(episodes.action), _tm(episodes.obs[:, 1:])
-    _, mu_all, _ = teacher_forced(model, transition_params, ys, us)
-    one_step = jnp.mean((ys + mu_all - y_next) ** 2)
+    if feature_major(cfg):  # the numerics Algorithm 2 trains with
+        fm = lambda a: jnp.swapaxes(a, 1, 2)  # noqa: E731
+        mu_all, _ = _teacher_forced_fm(transition_params, cfg, fm(ys), fm(us))
+        one_step = jnp.mean((fm(ys) + mu_all - fm(y_next)) ** 2)
+    else:
+        _, mu_all, _ = teacher_forced(model, transition_params, ys, us)
+        one_step = jnp.mean((ys + mu_all - y_next) ** 2)
     h, mu, _ = warm_up(model, transition_params, ys[:warmup], us[:warmup])
     x0 = ys[warmup - 1] + mu
 

@@ -33,13 +33,17 @@ def alg2_batch(cfg: TrainConfig) -> int:
     return 3 * fwd * steps * cfg.transition_batch_size
 
 
-def alg3_batch(cfg: TrainConfig) -> int:
+def alg3_batch(cfg: TrainConfig, cached: bool = False) -> int:
     """One policy update: forward-only warm-up (w GRU steps, one head), then r imagined steps:
     the transition forward and backward to its inputs only (its weights are constants: 2x),
-    the policy forward and backward (3x)."""
+    the policy forward and backward (3x). ``cached``: the warm-ups are computed once per
+    iteration for the ``M * R`` (slot, offset) pairs (``jaxtp.warm_cache``, fixed offsets only),
+    so a batch does ``1 / n_pi`` of those instead of its own."""
     H = cfg.transition_hidden
     rollouts = cfg.policy_rollouts or len(cfg.rollout_starts)
     n = cfg.policy_batch_size * rollouts
     warm = cfg.warmup_steps * gru_step(6, H) + transition_head(H, H)
     imagine = cfg.unroll_steps * (2 * (gru_step(6, H) + transition_head(H, H)) + 3 * policy_step(cfg))
+    if cached and not cfg.policy_rollouts:
+        return n * imagine + cfg.memory_size * rollouts * warm // cfg.policy_batches
     return n * (warm + imagine)

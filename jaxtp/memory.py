@@ -55,7 +55,12 @@ def add(memory: Memory, episodes: Episodes) -> Memory:
     return Memory(data=data, size=jnp.minimum(memory.size + E, M), ptr=(memory.ptr + E) % M)
 
 
+def sample_indices(key: chex.PRNGKey, memory: Memory, n: int) -> chex.Array:
+    """The slots ``[n]`` that ``sample`` draws: uniform over the stored episodes, with replacement."""
+    return jax.random.randint(key, (n,), 0, jnp.maximum(memory.size, 1))
+
+
 def sample(key: chex.PRNGKey, memory: Memory, n: int) -> Episodes:
     """``n`` stored episodes drawn uniformly with replacement; ``[n, ...]``."""
-    idx = jax.random.randint(key, (n,), 0, jnp.maximum(memory.size, 1))
+    idx = sample_indices(key, memory, n)
     return jax.tree.map(lambda buf: buf[idx], memory.data)

@@ -28,6 +28,7 @@ from flax import struct
 
 from jaxtp import algorithms as alg
 from jaxtp import memory as mem
+from jaxtp import warm_cache
 from jaxtp.config import TrainConfig
 from jaxtp.envs import plane
 from jaxtp.evaluate import evaluate_both, evaluation_episodes, evaluation_key, policy_controller
@@ -146,14 +147,18 @@ def update_policy(cfg: TrainConfig, state: TrainState, key, loss_hook: LossHook 
     """Algorithm 3: ``n_pi`` Adam steps of pi through imagined rollouts of the fixed upsilon."""
     tx = optimizer(cfg.policy_lr, cfg)
     t_params = state.transition_params
+    # upsilon is fixed here: every stored episode's warm-ups once, not once per sampled rollout
+    cache = warm_cache.compute(cfg, t_params, state.memory) if warm_cache.applies(cfg) else None
 
     def batch(carry, k):
         params, opt = carry
         k_s, k_l = jax.random.split(k)
-        episodes = constrain_batch(mem.sample(k_s, state.memory, cfg.policy_batch_size), cfg.data_parallel)
+        idx = mem.sample_indices(k_s, state.memory, cfg.policy_batch_size)
+        episodes = constrain_batch(jax.tree.map(lambda buf: buf[idx], state.memory.data), cfg.data_parallel)
+        warm = None if cache is None else warm_cache.gather(cache, idx)
 
         def loss_fn(p, kk):
-            return _hooked(alg.imagined_loss(p, t_params, cfg, episodes, kk), "policy", loss_hook, state), ()
+            return _hooked(alg.imagined_loss(p, t_params, cfg, episodes, kk, warm), "policy", loss_hook, state), ()
 
         params, opt, loss, _, gnorm = _update(loss_fn, params, opt, tx, k_l)
         return (params, opt), (loss, gnorm)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,11 +32,15 @@ REQUIRED = (
     "compile_s",
     "peak_rss_mb",
     "gamma_sweep_s",
+    "iteration_s_bf16",
+    "paper_run_s_extrapolated_bf16",
+    "alg2_fraction_of_bf16_peak",
+    "alg3_fraction_of_bf16_peak",
 )
 
 
 def test_bench_table_covers_every_required_figure():
-    assert set(REQUIRED) <= set(KEYS)
+    assert set(REQUIRED) <= set(KEYS + EXTRA_KEYS)
 
 
 @pytest.mark.slow
@@ -52,6 +57,10 @@ def test_bench_smoke_writes_every_figure(tmp_path):
     res = json.loads(out.read_text())
     for key in REQUIRED + EXTRA_KEYS:
         assert isinstance(res[key], (int, float)) and math.isfinite(res[key]) and res[key] > 0, (key, res.get(key))
+    for key in res:  # the peaks are best-of-N across the run: no workload is faster than them
+        if "_fraction_of_" in key:
+            assert res[key] <= 1.0, (key, res[key])
+    assert res["device"].startswith(jax.devices()[0].platform), res["device"]
     for key in ("cpu", "cores", "jax", "jaxlib", "device_kind"):
         assert res["machine"][key], key
     for name, d in res["detail"].items():
