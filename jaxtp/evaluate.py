@@ -116,4 +116,10 @@ def policy_controller(cfg: TrainConfig, deterministic: bool) -> PolicyController
 def evaluation_key(state: TrainState) -> jax.Array:
     """The fixed key of a training state's 8-target evaluation (the same noise every iteration,
     and for the LQR reference)."""
-    return jax.random.fold_in(state.key, 0xE7A1)
+    return evaluation_key_of_root(state.key)
+
+
+def evaluation_key_of_root(root_key: jax.Array) -> jax.Array:
+    """``evaluation_key`` of a run whose root key (``TrainState.key``) is ``root_key``: for
+    ``scripts/train.py --seed s``, ``jax.random.PRNGKey(s)``."""
+    return jax.random.fold_in(root_key, 0xE7A1)

@@ -33,6 +33,10 @@ from jaxtp.validation import ConfigError, check_existing_dir, check_float32, che
 # costly part): the optimum only at gamma 0, a shorter planner.
 REPORT_SETTINGS: dict[str, dict[str, Any]] = {"tiny": dict(bound_gamma_step=0.0, bound_at_perturb=False, rh_iters=20)}
 ADAPTATION_PRESETS = ("tiny",)  # presets whose report runs the small adaptation protocol (CI's budget)
+# Model-free RL section: the tiny preset trains SAC and PPO at a tiny budget (machinery only);
+# the others read the committed 300 k / 3 M step curves unless --rl-steps trains afresh.
+RL_TINY = dict(steps=2048, seeds=1)
+RL_COMMITTED = Path(__file__).resolve().parents[1] / "docs" / "rl-baselines"
 
 
 def build_parser() -> ArgumentParser:
@@ -47,6 +51,23 @@ def build_parser() -> ArgumentParser:
         help="reuse the runs in DIR (DIR/runs/stationary and DIR/runs/moving); no training",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress lines while training")
+    p.add_argument(
+        "--rl-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="train rejax SAC and PPO for N steps into OUT/rl/ for the model-free RL section "
+        "(needs .[rl]; default: 2048 with the tiny preset; otherwise the curves are read)",
+    )
+    p.add_argument("--rl-seeds", type=int, default=None, metavar="K", help="seeds of --rl-steps (default 3; tiny 1)")
+    p.add_argument(
+        "--rl-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="read SAC/PPO curves from DIR/*/curve.csv (baselines_rl.py --out); default: FROM/rl with "
+        "--from, else the committed docs/rl-baselines; 'none' leaves the section out",
+    )
     # Hidden knobs for tests and experiments.
     p.add_argument("--override", action="append", default=[], metavar="FIELD=VALUE", help=argparse.SUPPRESS)
     p.add_argument("--rh-iters", type=int, default=None, help=argparse.SUPPRESS)
@@ -130,6 +151,47 @@ def check_report_knobs(args) -> dict:
     return settings_kw
 
 
+def check_rl_args(args) -> None:
+    """Bad RL flags fail before any training."""
+    for flag, value, hi in (("--rl-steps", args.rl_steps, 10**9), ("--rl-seeds", args.rl_seeds, 64)):
+        if value is not None:
+            check_int_range(flag, value, 1, hi)
+    if args.rl_dir is not None and str(args.rl_dir) != "none":
+        check_existing_dir(args.rl_dir, "--rl-dir")
+    if args.rl_dir is not None and args.rl_steps is not None:
+        raise ConfigError("--rl-dir reads curves and --rl-steps trains them; give one of the two")
+
+
+def rl_curves(args, name: str, out: Path, from_dir: Path | None, wall: dict) -> tuple[Path | None, list[str]]:
+    """Where the model-free RL section reads its curves (training them first when asked, or
+    by default with the tiny preset); ``(None, [])`` leaves the section out."""
+    if args.rl_dir is not None:
+        if str(args.rl_dir) == "none":
+            return None, []
+        return args.rl_dir, [f"SAC/PPO curves read from `{args.rl_dir}` (written by scripts/baselines_rl.py)."]
+    steps = args.rl_steps
+    if steps is None and from_dir is None and name == "tiny":
+        steps = RL_TINY["steps"]
+    if steps is None:
+        rl_dir = from_dir / "rl" if from_dir is not None and (from_dir / "rl").is_dir() else RL_COMMITTED
+        return rl_dir, [f"SAC/PPO curves read from `{rl_dir}` (written by scripts/baselines_rl.py)."]
+    seeds = args.rl_seeds or (RL_TINY["seeds"] if args.rl_steps is None else 3)
+    try:
+        from jaxtp.baselines import rl_train
+    except ImportError as exc:
+        raise ConfigError(f"the RL section needs the rl extra ({exc.name} is missing): pip install -e .[rl]") from None
+    rl_dir = Path(out) / "rl"
+    for algo in rl_train.ALGOS:
+        print(f"training {algo} for {steps} steps x {seeds} seeds", file=sys.stderr)
+        result = rl_train.train(algo, steps, seeds)
+        rl_train.save_result(rl_dir / algo, result)
+        wall[f"this invocation: {algo} ({result['steps']} steps, {seeds} seeds x 2 target kinds)"] = result["wall_s"]
+    return rl_dir, [
+        f"SAC/PPO trained by this invocation: {steps} steps, {seeds} seeds (`{rl_dir}`); "
+        "a budget this small shows the machinery, not what the algorithms reach."
+    ]
+
+
 def main(argv=None) -> int:
     t0 = time.time()
     args = build_parser().parse_args(argv)
@@ -138,6 +200,7 @@ def main(argv=None) -> int:
         raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     overrides = parse_overrides(args.override)
     settings_kw = check_report_knobs(args)
+    check_rl_args(args)
     wall = {}
     if args.from_dir is not None:
         if overrides:
@@ -178,7 +241,10 @@ def main(argv=None) -> int:
     from jaxtp.report.adaptation import TINY_SETTINGS, AdaptationSettings
 
     adaptation = TINY_SETTINGS if name in ADAPTATION_PRESETS else AdaptationSettings()
-    results = build_report(out, views, settings, preset=label, wall=wall, adaptation=adaptation)
+    rl_dir, rl_notes = rl_curves(args, name, out, from_dir, wall)
+    results = build_report(
+        out, views, settings, preset=label, wall=wall, adaptation=adaptation, rl_dir=rl_dir, rl_notes=rl_notes
+    )
     for c in results["claims"]:
         print(f"{'holds        ' if c['holds'] else 'does not hold'}  {c['claim']}")
     print(f"report written to {Path(out) / 'report.md'} ({time.time() - t0:.0f} s)")

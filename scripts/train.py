@@ -31,6 +31,7 @@ from jaxtp import resources
 from jaxtp.cli.common import ArgumentParser, add_debug_flag, print_json, run_main
 from jaxtp.config import PRESETS, TARGET_MODES, TrainConfig, field_parsers, parse_overrides, preset
 from jaxtp.run.files import RESUMABLE_FIELDS, load_run_info
+from jaxtp.run.loggers import check_names, make_loggers
 from jaxtp.validation import ConfigError, check_int_range, check_out_dir, check_resume_fields
 
 WINDOW50 = {"transition_window": 50, "policy_rollouts": 1}
@@ -55,9 +56,17 @@ def build_parser() -> ArgumentParser:
     progress.add_argument(
         "--json-progress",
         action="store_true",
-        help="each iteration's metrics as one JSON object per line on stderr, not the progress line",
+        help="each iteration's metrics (the last seed's) as one JSON object per line on stderr, not the progress line",
     )
     p.add_argument("--json", action="store_true", help="print final.json on stdout")
+    p.add_argument(
+        "--logger",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="where per-iteration metrics go, repeatable: csv (DIR/metrics.csv, always written), "
+        "tensorboard (DIR/tensorboard/), wandb (DIR/wandb/, offline); the last two need .[log]",
+    )
     add_debug_flag(p)
     fields = p.add_argument_group("config fields (default: the preset's value)")
     for name, parse in field_parsers().items():
@@ -107,6 +116,7 @@ def main(argv=None) -> int:
         check_int_range(flag, value, 1, what="an integer of at least 1")
     if args.seeds is not None:
         check_int_range("--seeds", args.seeds, 1, what="an integer of at least 1")
+    logger_names = check_names(args.logger)
     out = check_out_dir(args.out if args.out is not None else f"runs/{args.preset or 'paper'}", "--out")
     if args.resume:
         cfg, n_seeds = resumed_config(args, out)
@@ -121,6 +131,14 @@ def main(argv=None) -> int:
     from jaxtp.run.runner import TrainingStopped, run_training
 
     progress = None if args.no_progress else JsonLines() if args.json_progress else Progress(cfg.iterations)
+    loggers = make_loggers(logger_names, out, config={**cfg.to_dict(), "seeds": n_seeds})
+    last_seed = cfg.seed + max(n_seeds, 1) - 1
+
+    def progress_fn(iteration: int, row: dict) -> None:
+        loggers(iteration, row)  # every seed's row
+        if progress is not None and row["seed"] == last_seed:  # one progress line per iteration
+            progress(iteration, row)
+
     try:
         final = run_training(
             cfg,
@@ -129,12 +147,14 @@ def main(argv=None) -> int:
             resume=args.resume,
             keep=args.keep,
             checkpoint_every=args.checkpoint_every,
-            progress_fn=progress,
+            progress_fn=progress_fn,
             preset=None if args.resume else args.preset or "paper",
         )
     except TrainingStopped as exc:
         print(f"stopped: {exc}", file=sys.stderr)
         return exc.exit_code
+    finally:
+        loggers.close()
     if progress is not None:
         progress.close()
     if args.json:

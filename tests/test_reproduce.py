@@ -199,7 +199,8 @@ def test_report_md_shows_figures_claims_config_and_wall_times(reproduced, result
     text = (out / "report.md").read_text()
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     adaptation = {f"figures/adaptation_{n}.png" for n in ("curves", "gamma", "trajectories", "map_error")}
-    assert set(images) == {f"figures/{n}.png" for n in FIGURES} | {"figures/reaching.gif"} | adaptation
+    extra = {"figures/reaching.gif", "figures/rl_baselines.png"}
+    assert set(images) == {f"figures/{n}.png" for n in FIGURES} | extra | adaptation
     assert all((out / p).is_file() for p in images)
     for i, c in enumerate(results["claims"], 1):
         verdict = "holds" if c["holds"] else "does not hold"
@@ -213,6 +214,31 @@ def test_report_md_shows_figures_claims_config_and_wall_times(reproduced, result
     ):
         assert heading in text
     assert f"| iterations ⚠ | {ITERATIONS} | {ITERATIONS} | 150 |" in text
+
+
+@pytest.mark.slow
+def test_rl_section_trains_tiny_sac_and_ppo_and_reports_them(reproduced, results):
+    out = reproduced[0]
+    text = (out / "report.md").read_text()
+    assert "## Beyond the paper: model-free RL at the same experience" in text
+    rl = results["rl_baselines"]
+    curves = {(r["regime"], r["curve"]) for r in rl["summary"] if r["budget"] == "end"}
+    assert curves == {(g, c) for g in ("stationary", "moving") for c in ("sac", "ppo", "paper's agent")}
+    assert all(_finite(r["J_mean"]) and r["J_min"] <= r["J_mean"] <= r["J_max"] for r in rl["summary"])
+    for algo in ("sac", "ppo"):
+        saved = json.loads((out / "rl" / algo / "result.json").read_text())
+        end = next(
+            r for r in rl["summary"] if r["curve"] == algo and r["regime"] == "stationary" and r["budget"] == "end"
+        )
+        assert end["J_mean"] == pytest.approx(np.mean(saved["J_stationary"]))
+    agent = next(r for r in rl["summary"] if r["curve"] == "paper's agent" and r["regime"] == "moving")
+    assert agent["J_mean"] == pytest.approx(results["policy"]["trained_on_moving"]["final"]["moving"]["J"], rel=1e-5)
+    # the optimum line is the report's achieved open-loop optimum at gamma 0 (noise-free)
+    assert "open-loop optimum (achieved, noise-free)" in text
+    with open(out / rl["data"], newline="") as f:
+        lines = {r["regime"]: float(r["J"]) for r in csv.DictReader(f) if r["curve"].startswith("open-loop optimum")}
+    for cond in ("stationary", "moving"):
+        assert lines[cond] == pytest.approx(results["optimum"]["gamma0"]["achieved"][cond], rel=1e-6)
 
 
 @pytest.mark.slow
@@ -281,6 +307,10 @@ def test_user_errors_exit_2(script, tmp_path, capsys):
     assert code == 2 and "iterationz" in err[-1]
     code, err = _exit_code(script, ["--override", "iterations=three", "--out", str(tmp_path / "y")], capsys)
     assert code == 2 and "three" in err[-1]
+    code, err = _exit_code(script, ["--preset", "tiny", "--rl-steps", "0", "--out", str(tmp_path / "y")], capsys)
+    assert code == 2 and len(err) == 1 and "--rl-steps must be a positive integer, got 0" in err[0]
+    code, err = _exit_code(script, ["--rl-dir", str(tmp_path / "no-rl"), "--out", str(tmp_path / "y")], capsys)
+    assert code == 2 and len(err) == 1 and "no-rl" in err[0]
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 

@@ -252,6 +252,27 @@ def _numbers(data: ReportData) -> dict:
     return out
 
 
+def _rl_section(out: Path, data: ReportData, rl_dir: Path, notes) -> dict | None:
+    """The section "Beyond the paper: model-free RL" from ``rl_dir/*/curve.csv`` (None if none)."""
+    from jaxtp.report import rl_baselines
+
+    curves = rl_baselines.load_rl_curves(rl_dir)
+    if not curves:
+        return None
+    cfg = data.views["stationary"].config
+    lqr = {c: float(np.asarray(data.lqr[c].J)) for c in ("stationary", "moving")}
+    agent = {r: data.views[r].metrics for r in data.views}
+    return rl_baselines.build_section(
+        out,
+        curves,
+        agent,
+        cfg.episodes_per_iteration * cfg.episode_steps,
+        lqr,
+        data.optimum.mean("achieved", 0.0),
+        notes,
+    )
+
+
 def build_report(
     out: Path,
     views: dict[str, RunView],
@@ -259,10 +280,15 @@ def build_report(
     preset: str | None = None,
     wall: dict[str, float] | None = None,
     adaptation: AdaptationSettings | str | None = "default",
+    rl_dir: Path | None = None,
+    rl_notes=(),
 ) -> dict:
     """Compute, draw and write the report into ``out``; returns the ``results.json`` dict.
-    ``adaptation``: the ``AdaptationSettings`` of the section "Beyond the paper: online
-    adaptation" (``"default"``: the defaults; None: no section)."""
+
+    ``adaptation``: the ``AdaptationSettings`` of the section "Beyond the paper: online adaptation"
+    (``"default"``: the defaults; None: no section). ``rl_dir``: curves of ``scripts/baselines_rl.py``
+    (``rl_dir/*/curve.csv``) for the section "Beyond the paper: model-free RL at the same
+    experience". Both sections are appended to ``report.md``."""
     t_start = time.time()
     out = ensure_out_dir(out)
     figs, dat = ensure_out_dir(out / "figures"), ensure_out_dir(out / "data")
@@ -307,5 +333,15 @@ def build_report(
             f.write("\n" + "\n".join(lines) + "\n")
         results["adaptation"] = numbers
         results["wall_times_s"]["report: adaptation"] = time.time() - t_ad
+    rl = _rl_section(out, data, Path(rl_dir), rl_notes) if rl_dir is not None else None
+    if rl is not None:
+        with open(out / "report.md", "a") as f:
+            f.write("\n" + "\n".join(rl["markdown"]))
+        results["rl_baselines"] = {
+            "rl_dir": str(rl_dir),
+            "figure": rl["figure"],
+            "data": rl["data"],
+            "summary": rl["summary"],
+        }
     (out / "results.json").write_text(json.dumps(_finite_or_none(results), indent=2))
     return results

@@ -1,7 +1,7 @@
 """The run layer: training jobs on disk and reading them back.
 
 Writing a run: ``runner`` (``run_training``: the loop around ``jaxtp.train``'s jitted iteration,
-with a ``progress_fn(iteration, metrics)`` callback), ``files`` (config.json, metrics.csv,
+with a ``progress_fn(iteration, metrics)`` callback per iteration and seed), ``files`` (config.json, metrics.csv,
 final.json, atomic writes), ``checkpoint`` (crash-safe checkpoints), ``lock`` (one writer per
 run directory), ``signals`` (SIGINT/SIGTERM stop after the iteration), ``faults`` (the test-only
 ``JAXTP_FAULT`` switch, turned into explicit hooks by the runner) and ``progress`` (progress

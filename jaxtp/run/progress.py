@@ -1,9 +1,11 @@
 """Progress callbacks for ``run_training(progress_fn=...)``: called as ``progress_fn(iteration,
-metrics)`` after each iteration, with the iterations done and that iteration's metrics row.
+metrics)`` after each iteration, with the iterations done and one seed's ``metrics.csv`` row of
+that iteration; the runner calls it once per seed, in seed order.
 
 ``Progress``: a dependency-free progress line with ETA and the latest losses and J (to stderr;
-rewritten in place on a terminal). ``JsonLines``: one JSON object per iteration. Quiet: pass no
-``progress_fn``.
+rewritten in place on a terminal). ``JsonLines``: one JSON object per call. Both show whatever
+rows they are given: ``scripts/train.py`` passes them only the last seed's row, one per
+iteration (and every seed's row to ``jaxtp.run.loggers``). Quiet: pass no ``progress_fn``.
 """
 
 from __future__ import annotations

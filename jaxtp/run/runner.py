@@ -11,10 +11,11 @@ exactly like an uninterrupted one. SIGINT/SIGTERM finish the iteration, checkpoi
 updates of a model raise it too (exit code 3) without checkpointing the bad iteration.
 
 Reporting: ``progress_fn(iteration, metrics)`` (as Brax's) is called after each iteration is
-saved; what the run says besides (which checkpoint it resumes, damaged checkpoints moved aside,
-injected faults) goes to the ``logging`` logger ``jaxtp.run.runner``. Only this module reads
-``JAXTP_FAULT`` (``jaxtp.run.faults``): once per run, into the iteration's ``loss_hook`` and the
-checkpoints' ``before_publish`` hook.
+saved, once per seed in seed order, with that seed's ``metrics.csv`` row; what the run says
+besides (which checkpoint it resumes, damaged checkpoints moved aside, injected faults) goes to
+the ``logging`` logger ``jaxtp.run.runner``. Only this module reads ``JAXTP_FAULT``
+(``jaxtp.run.faults``): once per run, into the iteration's ``loss_hook`` and the checkpoints'
+``before_publish`` hook.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ log = logging.getLogger(__name__)
 
 FINAL_KEYS = ("J_stationary", "J_moving", "lqr_J_stationary", "lqr_J_moving")
 EXIT_NONFINITE = 3  # TrainingStopped.exit_code after repeated non-finite updates
-ProgressFn = Callable[[int, dict], None]  # (iterations done, that iteration's metrics row)
+ProgressFn = Callable[[int, dict], None]  # (iterations done, one seed's metrics row of that iteration)
 
 
 class TrainingStopped(RuntimeError):
@@ -224,13 +225,13 @@ def run_training(
     """Train (or resume) ``cfg`` in ``run_dir``; returns the ``final.json`` dict.
 
     ``n_seeds > 1`` trains seeds ``cfg.seed .. cfg.seed + n_seeds - 1`` in one vmapped program.
-    ``progress_fn(iteration, metrics)`` is called after each iteration is written, with the
-    iterations done and that iteration's ``metrics.csv`` row (of the last seed; every seed's row
-    is in the file). ``stop_after`` stops (with a checkpoint) after that many iterations in total;
-    ``final.json`` is written only once ``cfg.iterations`` are done, so it always agrees with
-    ``config.json``. A signal during the last iteration lets the run finish. ``preset`` (the
-    preset's name) is recorded in ``config.json``. Nothing is written before the config, the
-    options and the resource estimate (``jaxtp.resources``) are accepted.
+    ``progress_fn(iteration, row)`` is called after each iteration is written, once per seed in
+    seed order, with that seed's ``metrics.csv`` row (e.g. ``jaxtp.run.loggers``; the scripts
+    show the progress line for the last seed's). ``stop_after`` stops (with a checkpoint) after
+    that many iterations in total; ``final.json`` is written only once ``cfg.iterations`` are
+    done, so it always agrees with ``config.json``. A signal during the last iteration lets the
+    run finish. ``preset`` (the preset's name) is recorded in ``config.json``. Nothing is written
+    before the config, the options and the resource estimate (``jaxtp.resources``) are accepted.
     Raises ``ConfigError`` for bad input, ``RunWriteError`` when a file cannot be written and
     ``TrainingStopped`` on a signal or repeated non-finite updates."""
     run_dir = Path(run_dir)
@@ -276,7 +277,8 @@ def run_training(
                 with writing("metrics.csv", run_dir):
                     write_metrics_csv(run_dir / "metrics.csv", rows)
                 if progress_fn is not None:
-                    progress_fn(it + 1, dict(rows[-1]))
+                    for row in rows[-max(n_seeds, 1) :]:  # every seed's row, in seed order
+                        progress_fn(it + 1, dict(row))
                 if message:
                     raise TrainingStopped(f"{message}; the checkpoints in {ckpt_dir} are intact", EXIT_NONFINITE)
                 if signum and it + 1 < end:
