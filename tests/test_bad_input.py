@@ -18,7 +18,6 @@ from jaxtp.cli.common import run_main
 from jaxtp.config import preset
 from jaxtp.run import checkpoint as ckpt
 from jaxtp.run import files as run_files
-from jaxtp.run import runner
 from jaxtp.run.files import save_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -132,9 +131,9 @@ def test_unwritable_output_directory(train_main, capsys, tmp_path, monkeypatch):
     def refuse(*a, **k):
         raise PermissionError(errno.EACCES, "Permission denied")
 
-    monkeypatch.setattr(runner.tempfile, "mkstemp", refuse)  # (chmod does not stop root)
+    monkeypatch.setattr("tempfile.mkstemp", refuse)  # (chmod does not stop root)
     line = fails(train_main, capsys, ["--preset", "tiny", "--out", str(tmp_path / "r")])
-    assert f"run directory {tmp_path / 'r'} is not writable: Permission denied" in line
+    assert f"--out {tmp_path / 'r'} is not writable: Permission denied" in line
 
 
 def test_full_disk_when_writing_the_config(train_main, capsys, tmp_path, monkeypatch):

@@ -24,7 +24,6 @@ import json
 import logging
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Callable
@@ -52,7 +51,7 @@ from jaxtp.run.lock import RunLock
 from jaxtp.run.safe_paths import remove_tree
 from jaxtp.run.signals import StopFlag
 from jaxtp.train import initial_state, jit_iteration
-from jaxtp.validation import ConfigError, check_int_range
+from jaxtp.validation import ConfigError, check_int_range, check_out_dir
 
 log = logging.getLogger(__name__)
 
@@ -142,19 +141,6 @@ def _fault_hooks():
     return faults.loss_hook(switched_on), faults.before_publish(switched_on)
 
 
-def _prepare_dir(run_dir: Path) -> None:
-    """Create ``run_dir`` and prove it writable, with one-line errors."""
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ConfigError(f"--out {run_dir} exists and is not a directory")
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".probe-", dir=run_dir)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise ConfigError(f"--out: run directory {run_dir} is not writable: {exc.strerror or exc}") from None
-
-
 def _restore(cfg: TrainConfig, n_seeds: int, run_dir: Path, template):
     """``(state, rows)`` of the newest valid checkpoint (``(template, [])`` when none yet), saying
     which in the log; damaged newer checkpoints are reported and moved aside."""
@@ -240,7 +226,7 @@ def run_training(
     loss_hook, before_publish = _fault_hooks()
     if resume:
         preset = preset or load_run_info(run_dir, "--out")[2]  # a clear error before creating anything
-    _prepare_dir(run_dir)
+    check_out_dir(run_dir, "--out", create=True)  # created and proven writable, one-line errors
     vmapped = n_seeds if n_seeds > 1 else 0
     ckpt_dir = run_dir / "checkpoints"
     with RunLock(run_dir), StopFlag() as stop:
