@@ -125,9 +125,11 @@ def controls_for(alpha: np.ndarray, M, lo: np.ndarray | None = None, hi: np.ndar
         rows, rhs = [], []
         for i in range(2):
             if np.isfinite(zhi[i]):
-                rows.append([M[0, i], M[1, i], -1.0]), rhs.append(zhi[i])
+                rows.append([M[0, i], M[1, i], -1.0])
+                rhs.append(zhi[i])
             if np.isfinite(zlo[i]):
-                rows.append([-M[0, i], -M[1, i], -1.0]), rhs.append(-zlo[i])
+                rows.append([-M[0, i], -M[1, i], -1.0])
+                rhs.append(-zlo[i])
         res = linprog(
             [0, 0, 1],
             A_ub=np.array(rows) if rows else None,

@@ -97,10 +97,14 @@ def _equalities(L: _Layout, dt: float):
     for t in range(1, L.T):
         for i in range(2):
             for col, val in ((L.X(t + 1, i), 1.0), (L.X(t, i), -1.0), (L.V(t, i), -dt)):
-                rows.append(r), cols.append(col), vals.append(val)
+                rows.append(r)
+                cols.append(col)
+                vals.append(val)
             r += 1
             for col, val in ((L.V(t + 1, i), 1.0), (L.V(t, i), -1.0), (L.E(t, i), -dt)):
-                rows.append(r), cols.append(col), vals.append(val)
+                rows.append(r)
+                cols.append(col)
+                vals.append(val)
             r += 1
     return sp.csr_matrix((vals, (rows, cols)), shape=(r, L.n)), np.zeros(r)
 
