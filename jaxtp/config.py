@@ -185,7 +185,9 @@ PRESETS: dict[str, dict] = {
         transition_batch_size=64,
         policy_batches=10,
         policy_batch_size=64,
-        transition_lr=2e-3,
+        # The paper's 5e-4: at 2e-3 the one-step MSE jumped ~10x between iterations up to the
+        # last one, and J with it (README, Presets).
+        transition_lr=5e-4,
         policy_lr=5e-4,
         policy_delay=8,
     ),
