@@ -20,4 +20,5 @@ for path in sys.argv[1:]:
         mse = [float(r["pred_mse_1step"]) for r in rows]
         J = [float(r["J_stationary"]) for r in rows]
         jumps = sum(b > 5 * a for a, b in zip(mse[20:], mse[21:]))
-        print(f"| {seed} | {jumps} | {max(mse[50:]) / min(mse[50:]):.1f} | {statistics.pstdev(J[-20:]):.4f} | {J[-1]:.3f} |")
+        spread = max(mse[50:]) / min(mse[50:])
+        print(f"| {seed} | {jumps} | {spread:.1f} | {statistics.pstdev(J[-20:]):.4f} | {J[-1]:.3f} |")
