@@ -6,8 +6,10 @@ a report with every figure, the claims table and the numbers behind them.
     python scripts/reproduce.py --preset quick           # a few minutes per model on 2 CPU cores
     python scripts/reproduce.py --from results/quick     # the report again from existing runs, no training
 
-Runs go to OUT/runs/stationary and OUT/runs/moving (an interrupted reproduction resumes them);
-the report is OUT/report.md with OUT/results.json, OUT/figures/ and OUT/data/ (CSV).
+Runs go to OUT/runs/stationary and OUT/runs/moving (an interrupted reproduction resumes them),
+each with --seeds K seeds trained in one vmapped program; the report is OUT/report.md with
+OUT/results.json, OUT/figures/ and OUT/data/ (CSV), every learned model's number given as the mean
+and min-max over the seeds.
 """
 
 from __future__ import annotations
@@ -27,7 +29,14 @@ from jaxtp import resources
 from jaxtp.cli.common import ArgumentParser, add_debug_flag, run_main
 from jaxtp.cli.eval import MAX_GAMMAS
 from jaxtp.config import PRESETS, TrainConfig, parse_overrides, preset
-from jaxtp.validation import ConfigError, check_existing_dir, check_float32, check_int_range, check_out_dir
+from jaxtp.validation import (
+    ConfigError,
+    check_existing_dir,
+    check_float32,
+    check_int_range,
+    check_out_dir,
+    check_seed,
+)
 
 # Cheaper report settings for the test preset (the optimum's LPs and the receding-horizon planner are the
 # costly part): the optimum only at gamma 0, a shorter planner.
@@ -37,6 +46,9 @@ ADAPTATION_PRESETS = ("tiny",)  # presets whose report runs the small adaptation
 # the others read the committed 300 k / 3 M step curves unless --rl-steps trains afresh.
 RL_TINY = dict(steps=2048, seeds=1)
 RL_COMMITTED = Path(__file__).resolve().parents[1] / "docs" / "rl-baselines"
+SEEDS = 3  # training seeds per regime (the claims need at least 3)
+SEEDS_BY_PRESET = {"tiny": 2}  # the test preset: fewer, for CI's budget
+MAX_SEEDS = 64
 
 
 def build_parser() -> ArgumentParser:
@@ -49,6 +61,14 @@ def build_parser() -> ArgumentParser:
         default=None,
         metavar="DIR",
         help="reuse the runs in DIR (DIR/runs/stationary and DIR/runs/moving); no training",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        metavar="K",
+        help=f"training seeds per regime, vmapped in one program (default {SEEDS}; the tiny preset "
+        f"{SEEDS_BY_PRESET['tiny']}); resuming needs the same K; --from reads the runs' own",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress lines while training")
     p.add_argument(
@@ -104,9 +124,11 @@ def _snapshot(run_dir: Path, iteration: int) -> Path:
     return final
 
 
-def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool, preset_name: str | None = None) -> None:
-    """Train (or resume) one run, keeping a snapshot of the early iteration on the way;
-    ``progress``: a progress line on stderr."""
+def train_regime(
+    cfg: TrainConfig, run_dir: Path, progress: bool, preset_name: str | None = None, n_seeds: int = 1
+) -> None:
+    """Train (or resume) one run of ``n_seeds`` seeds, keeping a snapshot of the early iteration on
+    the way; ``progress``: a progress line on stderr (the last seed's)."""
     from jaxtp.report.runs_view import early_iteration
     from jaxtp.run import checkpoint as ckpt
     from jaxtp.run.progress import Progress
@@ -114,7 +136,20 @@ def train_regime(cfg: TrainConfig, run_dir: Path, progress: bool, preset_name: s
 
     def train(resume: bool, stop_after: int | None = None) -> None:
         bar = Progress(cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)) if progress else None
-        run_training(cfg, run_dir, resume=resume, stop_after=stop_after, progress_fn=bar, preset=preset_name)
+
+        def progress_fn(iteration: int, row: dict) -> None:
+            if bar is not None and row["seed"] == cfg.seed + n_seeds - 1:  # one line per iteration: the last seed's
+                bar(iteration, row)
+
+        run_training(
+            cfg,
+            run_dir,
+            n_seeds=n_seeds,
+            resume=resume,
+            stop_after=stop_after,
+            progress_fn=None if bar is None else progress_fn,
+            preset=preset_name,
+        )
         if bar is not None:
             bar.close()
 
@@ -149,6 +184,18 @@ def check_report_knobs(args) -> dict:
             raise ConfigError(f"--gamma-step must divide 180 degrees into at most {MAX_GAMMAS} angles, got {step!r}")
         settings_kw["gamma_step"] = step
     return settings_kw
+
+
+def check_seeds(args, name: str, cfg: TrainConfig | None) -> int:
+    """``--seeds`` (default by preset) checked, and the seeds it reaches from ``cfg.seed``."""
+    if args.seeds is None:
+        return SEEDS_BY_PRESET.get(name, SEEDS)
+    n = check_int_range("--seeds", args.seeds, 1, MAX_SEEDS)
+    if args.from_dir is not None:
+        raise ConfigError("--seeds sets how many seeds to train and cannot be combined with --from")
+    if cfg is not None:
+        check_seed("--override seed", cfg.seed, n)
+    return n
 
 
 def check_rl_args(args) -> None:
@@ -205,14 +252,16 @@ def main(argv=None) -> int:
     if args.from_dir is not None:
         if overrides:
             raise ConfigError("--override changes training and cannot be combined with --from")
+        check_seeds(args, name, None)
         from_dir = check_existing_dir(args.from_dir, "--from")
         out = check_out_dir(args.out if args.out is not None else from_dir, "--out")
         cfgs = None
     else:
         from_dir = None
         cfgs = {r: preset(name, **{**overrides, "targets": r}) for r in ("stationary", "moving")}
+        n_seeds = check_seeds(args, name, cfgs["stationary"])
         for cfg in cfgs.values():
-            resources.check_fits(resources.estimate(cfg))
+            resources.check_fits(resources.estimate(cfg, n_seeds))
         out = check_out_dir(args.out if args.out is not None else f"results/{name}", "--out")
 
     from jaxtp.report.build import build_report
@@ -231,7 +280,7 @@ def main(argv=None) -> int:
         for r in REGIMES:
             t = time.time()
             try:
-                train_regime(cfgs[r], dirs[r], progress=not args.no_progress, preset_name=name)
+                train_regime(cfgs[r], dirs[r], progress=not args.no_progress, preset_name=name, n_seeds=n_seeds)
             except TrainingStopped as exc:
                 print(f"stopped: {exc}", file=sys.stderr)
                 return getattr(exc, "exit_code", 3)
@@ -246,7 +295,7 @@ def main(argv=None) -> int:
         out, views, settings, preset=label, wall=wall, adaptation=adaptation, rl_dir=rl_dir, rl_notes=rl_notes
     )
     for c in results["claims"]:
-        print(f"{'holds        ' if c['holds'] else 'does not hold'}  {c['claim']}")
+        print(f"{c['verdict']:<13}  {c['claim']}")
     print(f"report written to {Path(out) / 'report.md'} ({time.time() - t0:.0f} s)")
     return 0
 

@@ -1,6 +1,7 @@
-"""scripts/reproduce.py end to end with the tiny preset: every file of the report, figures that
-decode with the expected size and are not blank, finite numbers for every claim, numbers that
-agree with the runs, ``--from`` without training, and one-line errors with exit status 2.
+"""scripts/reproduce.py end to end with the tiny preset (2 seeds per regime): every file of the
+report, figures that decode with the expected size and are not blank, finite numbers for every
+claim with per-seed values and their spread, numbers that agree with every seed's run, ``--from``
+without training, and one-line errors with exit status 2.
 
 The tiny reproduction runs ONCE per test session (module fixture, a temporary directory, the
 real script in a subprocess); ``--from`` reuses it. Both share a temporary JAX compilation
@@ -19,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+import chex
 import numpy as np
 import pytest
 from conftest import load_script
@@ -26,10 +28,12 @@ from PIL import Image
 
 from jaxtp.report import canvas
 from jaxtp.report import claims as cl
+from jaxtp.report.claims_spread import FAILS, HOLDS, MIXED, VERDICTS
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "reproduce.py"
 ITERATIONS = 3  # tiny preset, shortened further for the test
+N_SEEDS = 2  # seeds per regime (vmapped in one program)
 FIGURES = (
     "eval_task",
     "learning_curves",
@@ -85,6 +89,8 @@ def reproduced(tmp_path_factory, jax_env):
             "--no-progress",
             "--override",
             f"iterations={ITERATIONS}",
+            "--seeds",
+            str(N_SEEDS),
             "--rh-iters",
             "5",
         ],
@@ -122,7 +128,7 @@ def test_every_file_is_written_and_the_location_printed(reproduced):
     for regime in ("stationary", "moving"):
         run = out / "runs" / regime
         assert json.loads((run / "config.json").read_text())["config"]["targets"] == regime
-        assert len(_read_csv(run / "metrics.csv")) == ITERATIONS
+        assert len(_read_csv(run / "metrics.csv")) == ITERATIONS * N_SEEDS
         assert (run / "snapshots" / "ckpt_000001" / "manifest.json").is_file()  # the early state
     assert proc.stdout.strip().splitlines()[-1].startswith(f"report written to {out / 'report.md'}")
 
@@ -157,10 +163,18 @@ def test_gif_is_animated(reproduced):
 def test_results_json_has_finite_numbers_for_every_claim(results):
     claims = results["claims"]
     assert {c["id"] for c in claims} == CLAIM_IDS
+    assert results["seeds"] == list(range(N_SEEDS))
     for c in claims:
         assert c["claim"] and c["paper"] and isinstance(c["holds"], bool)
-        assert c["measured"], c["id"]
-        assert all(_finite(v) for v in c["measured"].values()), c
+        assert c["verdict"] in VERDICTS and c["holds"] == (c["verdict"] == HOLDS)
+        assert c["seeds"] == results["seeds"] and c["measured"], c["id"]
+        for name, v in c["measured"].items():
+            assert all(_finite(v[k]) for k in ("mean", "min", "max")), (c["id"], name, v)
+            assert len(v["per_seed"]) in (1, N_SEEDS) and all(_finite(x) for x in v["per_seed"])
+            assert v["min"] <= v["mean"] <= v["max"]
+            assert v["mean"] == pytest.approx(np.mean(v["per_seed"]))
+    policy_claim = {c["id"]: c for c in claims}["approaches_lqr_stationary"]["measured"]
+    assert len(policy_claim["J_policy"]["per_seed"]) == N_SEEDS and len(policy_claim["J_LQR"]["per_seed"]) == 1
     for cond in ("stationary", "moving"):
         assert _finite(results["optimum"]["gamma0"]["lower_bound"][cond])
         assert results["optimum"]["gamma0"]["lower_bound"][cond] <= results["optimum"]["gamma0"]["achieved"][cond]
@@ -170,27 +184,46 @@ def test_results_json_has_finite_numbers_for_every_claim(results):
     assert all(_finite(v) for v in results["wall_times_s"].values())
     assert results["config"]["runs"]["stationary"]["iterations"] == ITERATIONS
     assert len(results["gamma_sweep"]["gammas_deg"]) == 25  # -180 .. 180 in 15 degree steps
+    for regime in ("stationary", "moving"):
+        pol = results["policy"][f"trained_on_{regime}"]
+        chex.assert_shape(np.asarray(pol["final"]["moving"]["J_per_target"]), (N_SEEDS, 8))
+        chex.assert_shape(np.asarray(pol["pred_mse"]["final"]["ar"]["per_seed"]), (N_SEEDS,))
+        sweep = results["gamma_sweep"][f"trained_on_{regime}"][regime]
+        chex.assert_shape(np.asarray(sweep["per_seed"]), (N_SEEDS, 25))
+        chex.assert_shape(np.asarray(sweep["mean"]), (25,))
+        assert np.all(np.asarray(sweep["min"]) <= np.asarray(sweep["max"]))
 
 
 @pytest.mark.slow
 def test_numbers_agree_with_the_runs_and_the_verdicts_with_the_numbers(reproduced, results):
     out = reproduced[0]
     for regime in ("stationary", "moving"):
-        last = _read_csv(out / "runs" / regime / "metrics.csv")[-1]
+        rows = _read_csv(out / "runs" / regime / "metrics.csv")
+        last = {int(r["seed"]): r for r in rows if int(r["iteration"]) == ITERATIONS}  # every seed's last row
+        assert sorted(last) == results["seeds"]
         pol = results["policy"][f"trained_on_{regime}"]
         assert (pol["early_iteration"], pol["final_iteration"]) == (1, ITERATIONS)
         for cond in ("stationary", "moving"):
-            assert pol["final"][cond]["J"] == pytest.approx(float(last[f"J_{cond}"]), rel=1e-5)
+            per_seed = [float(last[s][f"J_{cond}"]) for s in results["seeds"]]
+            assert pol["final"][cond]["J"]["per_seed"] == pytest.approx(per_seed, rel=1e-5)
+            assert pol["final"][cond]["J"]["mean"] == pytest.approx(np.mean(per_seed), rel=1e-5)
             assert results["optimum"]["gamma0"]["achieved"][cond] < results["lqr"]["gamma0"][cond]["J"]
-        assert pol["pred_mse"]["final"]["ar"] == pytest.approx(float(last["pred_mse_ar"]), rel=1e-4)
+        ar = [float(last[s]["pred_mse_ar"]) for s in results["seeds"]]
+        assert pol["pred_mse"]["final"]["ar"]["per_seed"] == pytest.approx(ar, rel=1e-4)
     by_id = {c["id"]: c for c in results["claims"]}
     for cond in ("stationary", "moving"):
         m = by_id[f"approaches_lqr_{cond}"]["measured"]
-        assert m["ratio_policy_to_LQR"] == pytest.approx(m["J_policy"] / m["J_LQR"])
-        assert by_id[f"approaches_lqr_{cond}"]["holds"] == (m["ratio_policy_to_LQR"] <= cl.APPROACH_RATIO)
+        ratios = np.asarray(m["J_policy"]["per_seed"]) / m["J_LQR"]["mean"]
+        assert m["ratio_policy_to_LQR"]["per_seed"] == pytest.approx(ratios.tolist())
+        met = ratios <= cl.APPROACH_RATIO
+        verdict = HOLDS if met.all() else (FAILS if not met.any() else MIXED)
+        assert by_id[f"approaches_lqr_{cond}"]["verdict"] == verdict
+    Js = by_id["stationary_better_J"]["measured"]
+    pairs = np.asarray(Js["J_stationary_model_on_stationary"]["per_seed"]) / Js["J_moving_model_on_moving"]["per_seed"]
+    assert Js["ratio_stationary_to_moving"]["per_seed"] == pytest.approx(pairs.tolist())  # seed i with seed i
     o = by_id["lqr_overshoot"]
-    assert o["holds"] == (o["measured"]["overshoot_pct"] <= cl.OVERSHOOT_PCT)
-    assert o["measured"]["overshoot_pct"] == results["lqr_state_evolution"]["overshoot_pct"]
+    assert o["holds"] == (o["measured"]["overshoot_pct"]["mean"] <= cl.OVERSHOOT_PCT)
+    assert o["measured"]["overshoot_pct"]["per_seed"] == [results["lqr_state_evolution"]["overshoot_pct"]]
 
 
 @pytest.mark.slow
@@ -203,8 +236,15 @@ def test_report_md_shows_figures_claims_config_and_wall_times(reproduced, result
     assert set(images) == {f"figures/{n}.png" for n in FIGURES} | extra | adaptation
     assert all((out / p).is_file() for p in images)
     for i, c in enumerate(results["claims"], 1):
-        verdict = "holds" if c["holds"] else "does not hold"
-        assert f"{i}. *{c['claim']}* — {verdict}." in text
+        assert f"{i}. *{c['claim']}* — {c['verdict']}." in text
+        assert f"| **{c['verdict']}** |" in text
+    assert re.search(r"J_policy = [-0-9.e]+ \[[-0-9.e]+–[-0-9.e]+\]", text)  # mean [min–max] over the seeds
+    assert f"over {N_SEEDS} seeds per training regime" in text
+    lc = _read_csv(out / "data" / "learning_curves.csv")
+    assert {(r["regime"], int(r["seed"])) for r in lc} == {(g, s) for g in ("stationary", "moving") for s in (0, 1)}
+    gamma = _read_csv(out / "data" / "gamma_sweep.csv")
+    assert {r["seed"] for r in gamma if r["controller"] == "model trained on moving targets"} == {"0", "1"}
+    assert any(r["controller"].startswith("open-loop optimum ≥") for r in gamma)  # the optimum's lines
     for heading in (
         "## Claims",
         "## Wall times",
@@ -232,7 +272,9 @@ def test_rl_section_trains_tiny_sac_and_ppo_and_reports_them(reproduced, results
         )
         assert end["J_mean"] == pytest.approx(np.mean(saved["J_stationary"]))
     agent = next(r for r in rl["summary"] if r["curve"] == "paper's agent" and r["regime"] == "moving")
-    assert agent["J_mean"] == pytest.approx(results["policy"]["trained_on_moving"]["final"]["moving"]["J"], rel=1e-5)
+    assert agent["seeds"] == N_SEEDS
+    final_moving = results["policy"]["trained_on_moving"]["final"]["moving"]["J"]
+    assert agent["J_mean"] == pytest.approx(final_moving["mean"], rel=1e-5)
     # the optimum line is the report's achieved open-loop optimum at gamma 0 (noise-free)
     assert "open-loop optimum (achieved, noise-free)" in text
     with open(out / rl["data"], newline="") as f:
@@ -261,7 +303,8 @@ def test_from_regenerates_the_report_without_training(reproduced, results, jax_e
             again["policy"]["trained_on_stationary"]["final"][cond]["J"]
             == results["policy"]["trained_on_stationary"]["final"][cond]["J"]
         )
-    assert [c["holds"] for c in again["claims"]] == [c["holds"] for c in results["claims"]]
+    assert [c["verdict"] for c in again["claims"]] == [c["verdict"] for c in results["claims"]]
+    assert again["seeds"] == results["seeds"]  # --from reads however many seeds the runs have
     assert all((out / "figures" / f"{n}.png").is_file() for n in FIGURES)
     assert proc.stdout.strip().splitlines()[-1].startswith(f"report written to {out / 'report.md'}")
 
@@ -311,6 +354,12 @@ def test_user_errors_exit_2(script, tmp_path, capsys):
     assert code == 2 and len(err) == 1 and "--rl-steps must be a positive integer, got 0" in err[0]
     code, err = _exit_code(script, ["--rl-dir", str(tmp_path / "no-rl"), "--out", str(tmp_path / "y")], capsys)
     assert code == 2 and len(err) == 1 and "no-rl" in err[0]
+    code, err = _exit_code(script, ["--preset", "tiny", "--seeds", "0", "--out", str(tmp_path / "y")], capsys)
+    assert code == 2 and err == ["error: --seeds must be a positive integer, got 0"]
+    code, err = _exit_code(script, ["--preset", "tiny", "--seeds", "65", "--out", str(tmp_path / "y")], capsys)
+    assert code == 2 and len(err) == 1 and "at most 64" in err[0]
+    code, err = _exit_code(script, ["--from", str(tmp_path), "--seeds", "2"], capsys)
+    assert code == 2 and len(err) == 1 and "--from" in err[0]
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 
@@ -331,13 +380,15 @@ class _FakeTraining:
 
     def __init__(self):
         self.calls = []
+        self.seeds = set()
 
-    def __call__(self, cfg, run_dir, resume=False, stop_after=None, progress_fn=None, **kw):
+    def __call__(self, cfg, run_dir, resume=False, stop_after=None, progress_fn=None, n_seeds=1, **kw):
         from jaxtp.run import checkpoint as ckpt
 
         run_dir = Path(run_dir)
         assert resume == (run_dir / "config.json").is_file()  # resume exactly when a run exists
         self.calls.append((resume, stop_after))
+        self.seeds.add(n_seeds)
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text("{}")
         end = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
@@ -363,6 +414,16 @@ def test_training_keeps_an_early_snapshot_and_resumes(script, tmp_path, monkeypa
     run2 = tmp_path / "run2"
     fake(cfg, run2, stop_after=7)
     fake.calls.clear()
-    script.train_regime(cfg, run2, progress=False)
+    script.train_regime(cfg, run2, progress=False, n_seeds=3)
     assert fake.calls == [(True, 20), (True, None)]
     assert (run2 / "snapshots" / "ckpt_000020").is_dir()
+    assert fake.seeds == {1, 3}  # every call trains the requested seeds
+
+
+def test_seeds_default_by_preset(script):
+    import argparse
+
+    none = argparse.Namespace(seeds=None, from_dir=None)
+    assert script.check_seeds(none, "tiny", None) == script.SEEDS_BY_PRESET["tiny"] >= 2
+    assert script.check_seeds(none, "quick", None) == script.check_seeds(none, "paper", None) == 3
+    assert script.check_seeds(argparse.Namespace(seeds=5, from_dir=None), "tiny", None) == 5

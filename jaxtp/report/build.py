@@ -17,7 +17,8 @@ import numpy as np
 
 from jaxtp.report import animation, canvas, gamma_plot, learning_curves, lqr_states, markdown, predictions, trajectories
 from jaxtp.report import claims as cl
-from jaxtp.report.data import ReportData, Settings, compute
+from jaxtp.report.data import ReportData, Settings, compute, first_seed
+from jaxtp.report.numbers import results_numbers
 from jaxtp.report.runs_view import RunView
 from jaxtp.report.tables import ensure_out_dir
 
@@ -81,17 +82,22 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
         "the target is stationary. The policy closely approaches but never reaches the LQR baseline scores for both "
         "stationary (red dotted line) and moving targets (green dotted line).' Dash-dotted: the certified lower "
         "bound on the open-loop optimum of J (noise-free); dashed: the perfect-model receding-horizon planner "
-        "(r = 20, the task's noise).",
+        f"(r = 20, the task's noise). Every curve is the mean over the {len(data.seeds)} seeds with a min-max band.",
         learning_curves.plot_learning_curves(figs / "learning_curves.png", metrics, refs, E),
         learning_curves.write_learning_csv(dat / "learning_curves.csv", metrics, refs),
     )
 
     ep = s.example_target
     g = s.perturb_gamma
+    seed0 = data.seeds[0]  # the example seed of the prediction, trajectory and animation figures
     panels = {}
     for r in views:
         m, v = models[r], views[r]
-        panels[r] = {"early": m.ar_early, "final": m.ar_final, f"final_gamma{g:g}": m.ar_perturbed}
+        panels[r] = {
+            "early": m.ar_early.seed(0),
+            "final": m.ar_final.seed(0),
+            f"final_gamma{g:g}": m.ar_perturbed.seed(0),
+        }
         titles = {
             "early": f"iteration {v.early_iteration} (early)",
             "final": f"iteration {v.final_iteration} (final)",
@@ -106,7 +112,7 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
             titles,
             index,
             float(env.dt),
-            f"Trained on {r} targets, {r}-target episode {ep}: {v.config.ar_horizon} steps predicted "
+            f"Trained on {r} targets, seed {seed0}, {r}-target episode {ep}: {v.config.ar_horizon} steps predicted "
             f"after {v.config.warmup_steps} warm-up steps",
         )
         add(
@@ -116,7 +122,8 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
             "state development (green) are poor at the beginning of training (left), but can closely follow the true "
             "state development at the end of the training (center). Perturbing the action with a rotation angle "
             "γ = 60° induces a mismatch between state prediction and true trajectory (right).' Each panel's episode is "
-            "played by the policy of the same iteration.",
+            f"played by the policy of the same iteration; seed {seed0} of {len(data.seeds)} (the MSEs of every seed "
+            "are in results.json).",
             png,
             None,
         )
@@ -132,8 +139,8 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
             (
                 f"{r} targets",
                 [
-                    trajectories.Panel(letters[0], f"policy, iteration {v.early_iteration}", r, m.early[r]),
-                    trajectories.Panel(letters[1], f"policy, iteration {v.final_iteration}", r, m.final[r]),
+                    trajectories.Panel(letters[0], f"policy, iteration {v.early_iteration}", r, first_seed(m.early[r])),
+                    trajectories.Panel(letters[1], f"policy, iteration {v.final_iteration}", r, first_seed(m.final[r])),
                     trajectories.Panel(letters[2], "LQR", r, data.lqr[r]),
                     trajectories.Panel(letters[3], f"LQR, γ = {g:g}°", r, data.lqr_perturbed[r]),
                 ],
@@ -145,14 +152,15 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
         "Paper: 'Example trajectory plots from the evaluation task for stationary targets (top row) and moving "
         "targets (bottom row) show the improvement during learning from iteration 20 (A & E) to iteration 150 "
         "(B & F). The LQR baseline performs the target reaching optimally (C & G), but struggles when the control "
-        "input u is rotated by γ = 60° (D & H).' Each row's policy was trained on that row's targets.",
+        "input u is rotated by γ = 60° (D & H).' Each row's policy was trained on that row's targets "
+        f"(seed {seed0} of {len(data.seeds)}).",
         trajectories.plot_trajectory_grid(figs / "trajectories.png", rows),
         trajectories.write_trajectories_csv(dat / "trajectories.csv", rows),
     )
 
     curves = {
-        "model trained on stationary targets": models["stationary"].sweep,
-        "model trained on moving targets": models["moving"].sweep,
+        "model trained on stationary targets": {**models["stationary"].sweep, "seeds": data.seeds},
+        "model trained on moving targets": {**models["moving"].sweep, "seeds": data.seeds},
         "LQR": data.lqr_sweep,
         gamma_plot.RECEDING_HORIZON: {**opt.sweep("rh_noisy"), "gammas": opt.gammas},
         gamma_plot.OPTIMUM_BOUND: {**opt.sweep("lower_bound"), "gammas": opt.gammas},
@@ -165,7 +173,8 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
         "different perturbation conditions, but no model can reach the targets when the rotation becomes larger "
         "than γ = 90°.' The open-loop optimum (bracketed by a certified lower bound and an achieved J, "
         "noise-free) and the receding-horizon planner (with the task's noise) know the rotation; they are "
-        f"computed at γ = {', '.join(f'{g:g}' for g in opt.gammas)}°.",
+        f"computed at γ = {', '.join(f'{g:g}' for g in opt.gammas)}°. Each learned model: the mean over its "
+        f"{len(data.seeds)} seeds with a min-max band.",
         gamma_plot.plot_gamma_sweep(figs / "gamma_sweep.png", data.gammas, curves, fail_gamma=90.0),
         gamma_plot.write_gamma_csv(dat / "gamma_sweep.csv", data.gammas, curves),
     )
@@ -182,7 +191,10 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
         lqr_states.write_lqr_csv(dat / "lqr_states.csv", st),
     )
 
-    final_s, final_m = models["stationary"].final["stationary"], models["moving"].final["moving"]
+    final_s, final_m = (
+        first_seed(models["stationary"].final["stationary"]),
+        first_seed(models["moving"].final["moving"]),
+    )
     gif_panels = {
         f"stationary targets (trained on stationary), J = {float(final_s.J):.3f}": final_s,
         f"moving targets (trained on moving), J = {float(final_m.J):.3f}": final_m,
@@ -190,66 +202,15 @@ def _figures(data: ReportData, figs: Path, dat: Path) -> tuple[list[dict], list[
     add(
         "reaching",
         "Animation: the final policies reaching the 8 targets",
-        f"Every {s.gif_stride}th step of panels B and F of the trajectory figure.",
+        f"Every {s.gif_stride}th step of panels B and F of the trajectory figure (seed {seed0}).",
         animation.save_reaching_gif(figs / "reaching.gif", gif_panels, float(env.dt), s.gif_stride),
         animation.write_animation_csv(
             dat / "reaching.csv",
-            {"B": models["stationary"].final["stationary"], "F": models["moving"].final["moving"]},
+            {"B": final_s, "F": final_m},
             s.gif_stride,
         ),
     )
     return entries, csvs
-
-
-def _numbers(data: ReportData) -> dict:
-    def J(res):
-        return {"J": float(np.asarray(res.J)), "J_per_target": np.asarray(res.J_per_target).tolist()}
-
-    out = {"policy": {}, "lqr": {}, "optimum": {}}
-    g = data.settings.perturb_gamma
-    for r in data.views:
-        m, v = data.models[r], data.views[r]
-        out["policy"][f"trained_on_{r}"] = {
-            "early_iteration": v.early_iteration,
-            "final_iteration": v.final_iteration,
-            "early": {c: J(m.early[c]) for c in m.early},
-            "final": {c: J(m.final[c]) for c in m.final},
-            f"final_gamma{g:g}": {c: J(m.perturbed[c]) for c in m.perturbed},
-            "pred_mse": {
-                k: {"1step": p.mse_1step, "ar": p.mse_ar}
-                for k, p in (("early", m.ar_early), ("final", m.ar_final), (f"final_gamma{g:g}", m.ar_perturbed))
-            },
-        }
-    out["lqr"] = {
-        "gamma0": {c: J(data.lqr[c]) for c in data.lqr},
-        f"gamma{g:g}": {c: J(data.lqr_perturbed[c]) for c in data.lqr_perturbed},
-    }
-    opt = data.optimum
-    out["optimum"] = {
-        "gammas_deg": np.asarray(opt.gammas, np.float64).tolist(),
-        "noise_free": True,
-        **{f: {c: opt.sweep(f)[c].tolist() for c in ("stationary", "moving")} for f in ("lower_bound", "achieved")},
-        "gamma0": {"lower_bound": opt.mean("lower_bound", 0.0), "achieved": opt.mean("achieved", 0.0)},
-        "checks": {
-            "realizable_of_8": {c: v.tolist() for c, v in opt.realizable.items()},
-            "wall_above_lp_of_8": {c: v.tolist() for c, v in opt.wall_above_lp.items()},
-        },
-    }
-    out["receding_horizon"] = {
-        "gammas_deg": np.asarray(opt.gammas, np.float64).tolist(),
-        "horizon": 20,
-        "iterations": data.settings.rh_iters,
-        "with_noise": {c: opt.sweep("rh_noisy")[c].mean(-1).tolist() for c in ("stationary", "moving")},
-        "noise_free": {c: opt.sweep("rh_noise_free")[c].mean(-1).tolist() for c in ("stationary", "moving")},
-        "noise_free_note": "computed at gamma 0 and the perturbation angle only (null elsewhere)",
-    }
-    sweeps = {f"trained_on_{r}": data.models[r].sweep for r in data.views}
-    sweeps.update({"lqr": data.lqr_sweep})
-    out["gamma_sweep"] = {
-        "gammas_deg": np.asarray(data.gammas, np.float64).tolist(),
-        **{k: {c: np.asarray(v[c]).mean(-1).tolist() for c in ("stationary", "moving")} for k, v in sweeps.items()},
-    }
-    return out
 
 
 def _rl_section(out: Path, data: ReportData, rl_dir: Path, notes) -> dict | None:
@@ -304,7 +265,7 @@ def build_report(
     results = {
         "claims": claims,
         "thresholds": cl.THRESHOLDS,
-        **_numbers(data),
+        **results_numbers(data),
         "lqr_state_evolution": data.lqr_states.to_json(),
         "overshoot_pct": data.lqr_states.overshoot_pct,
         "wall_times_s": wall_times,

@@ -7,8 +7,11 @@ are saved without ``bbox_inches="tight"``, so a PNG is exactly ``size_in * DPI``
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Literal
+
+import numpy as np
 
 DPI = 100
 
@@ -80,3 +83,14 @@ def save_png(fig, path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path
+
+
+def mean_band(ax, x, y, label: str, color, alpha: float = 0.18, **line):
+    """Plot the mean over seeds of ``y [S, N]`` against ``x [N]`` with a min-max band (no band
+    when ``S = 1``); ``line``: the mean line's style. NaNs are skipped."""
+    y = np.atleast_2d(np.asarray(y, np.float64))
+    with warnings.catch_warnings():  # an all-NaN column (a missing number) stays a gap
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ax.plot(x, np.nanmean(y, 0), color=color, label=label, **line)
+        if y.shape[0] > 1:
+            ax.fill_between(x, np.nanmin(y, 0), np.nanmax(y, 0), color=color, alpha=alpha, lw=0)

@@ -1,9 +1,10 @@
-"""The paper's claims set beside our numbers. Each claim is decided from the measured numbers
-with a stated threshold, and its wording (agreement or difference, with a cautious reason)
-is generated from those numbers too, never written in advance.
+"""The paper's claims set beside our numbers. Each claim is decided from the measured numbers of
+every seed with a stated threshold (``jaxtp.report.claims_spread``: mean and min-max over seeds,
+verdict ``holds`` / ``mixed`` / ``does not hold``), and its wording (agreement or difference, with
+a cautious reason) is generated from those numbers too, never written in advance.
 
-A claim is ``{"id", "claim", "paper", "measured": {name: float}, "holds": bool, "criterion",
-"comment"}``.
+A claim is ``{"id", "claim", "paper", "measured": {name: {"mean", "min", "max", "per_seed"}},
+"verdict", "holds": verdict == "holds", "criterion", "comment", "seeds"}``.
 """
 
 from __future__ import annotations
@@ -11,18 +12,15 @@ from __future__ import annotations
 import numpy as np
 
 from jaxtp.config import TrainConfig
+from jaxtp.report.claims_rotation import FAIL_RATIO, REGIMES, TRACK_RATIO, fail_beyond_90, track_lqr
+from jaxtp.report.claims_spread import FAILS, HOLDS, Check, Spread, record, spread
 from jaxtp.report.data import ReportData
 
 APPROACH_RATIO = 1.25  # "approaches the LQR": J_policy <= 1.25 * J_LQR
-TRACK_RATIO = 1.25  # "close to the LQR under perturbations": mean J ratio over |gamma| <= 60
 DIVERGE_RATIO = 2.0  # "predictions diverge": AR MSE at 60 deg >= 2 x AR MSE at 0 deg
-FAIL_RATIO = 3.0  # "cannot reach the targets": J(gamma) >= 3 x J(0)
 OVERSHOOT_PCT = 5.0  # "minimal overshoot": at most 5 % of the distance travelled
 EASIER_MARGIN = 0.05  # "stationary is easier": its number at least 5 % below the moving one
-FAIL_GAMMAS = (-120.0, 120.0)
-BORDER_GAMMAS = (-90.0, 90.0)
-OK_GAMMAS = (-60.0, 60.0)
-REGIMES = ("stationary", "moving")
+EASIER = 1.0 - EASIER_MARGIN  # "a clearly below b": a / b < EASIER (seed pair by seed pair)
 
 # Training-budget fields compared against the paper's Table 3 when explaining a difference.
 _BUDGET = (
@@ -37,11 +35,16 @@ _BUDGET = (
 )
 
 
-def tail_mean(rows: list[dict], column: str, fraction: float) -> float:
-    """Mean of ``column`` over the last ``fraction`` of the iterations (at least one)."""
-    rows = sorted(rows, key=lambda r: r["iteration"])
-    k = max(1, int(round(fraction * len(rows))))
-    return float(np.mean([float(r[column]) for r in rows[-k:]]))
+def tail_mean(rows: list[dict], column: str, fraction: float) -> np.ndarray:
+    """``[S]``: per seed (rows' ``seed``, ascending), the mean of ``column`` over the last
+    ``fraction`` of the iterations (at least one)."""
+    seeds = sorted({int(r.get("seed", 0)) for r in rows})
+    out = []
+    for s in seeds:
+        mine = sorted((r for r in rows if int(r.get("seed", 0)) == s), key=lambda r: r["iteration"])
+        k = max(1, int(round(fraction * len(mine))))
+        out.append(float(np.mean([float(r[column]) for r in mine[-k:]])))
+    return np.asarray(out)
 
 
 def budget_gap(cfg: TrainConfig) -> str:
@@ -61,7 +64,7 @@ def _reason(data: ReportData) -> str:
         )
     return (
         "our runs use the paper's budget, so the difference may come from choices the paper leaves open "
-        "(DEVELOPERS.md) or from seed-to-seed variation (one seed per regime here)."
+        f"(DEVELOPERS.md) or from seed-to-seed variation ({len(data.seeds)} seeds per regime here)."
     )
 
 
@@ -71,283 +74,175 @@ def _reason_sentence(data: ReportData) -> str:
     return text[:1].upper() + text[1:]
 
 
-def _easier(a: float, b: float) -> bool:
-    """``a`` clearly below ``b`` (by at least ``EASIER_MARGIN`` of ``b``)."""
-    return a < (1.0 - EASIER_MARGIN) * b
+def _J(result) -> np.ndarray:
+    """``[S]`` (or ``[]`` for a seed-independent result): mean J over the 8 targets."""
+    return np.asarray(result.J, np.float64)
 
 
-def _J(result) -> float:
-    return float(np.asarray(result.J))
-
-
-def _claim(cid, claim, paper, measured, holds, criterion, comment) -> dict:
-    measured = {k: float(v) for k, v in measured.items()}
-    return {
-        "id": cid,
-        "claim": claim,
-        "paper": paper,
-        "measured": measured,
-        "holds": bool(holds),
-        "criterion": criterion,
-        "comment": comment,
-    }
+def _f2(x: float) -> str:
+    return f"{x:.2f}"
 
 
 def approaches_lqr(data: ReportData, cond: str) -> dict:
-    J = _J(data.models[cond].final[cond])
-    lqr = _J(data.lqr[cond])
-    ratio = J / lqr
+    J = spread(_J(data.models[cond].final[cond]))
+    lqr = float(_J(data.lqr[cond]))
+    ratio = spread(J.per_seed / lqr)
     lb, ach = data.optimum.mean("lower_bound", 0.0)[cond], data.optimum.mean("achieved", 0.0)[cond]
-    holds = ratio <= APPROACH_RATIO
-    if holds and ratio < 1.0:
-        comment = (
+    if ratio.hi < 1.0:
+        agree = (
             f"Approaches it, but unlike the paper's 'never reaches' our policy scores below the LQR "
-            f"(ratio {ratio:.2f}). That is possible: the LQR minimizes a quadratic cost of the "
+            f"(ratio {ratio.text(_f2)}). That is possible: the LQR minimizes a quadratic cost of the "
             f"unclipped continuous-time model, not J, and the open-loop optimum of J lies between "
             f"{lb:.4f} (certified lower bound) and {ach:.4f} (achieved)."
         )
-    elif holds:
-        comment = f"Agrees with the paper: the final J is {ratio:.2f} x the LQR's, above it but close."
     else:
-        comment = f"Our final policy's J is {ratio:.2f} x the LQR's, not close to it. " + _reason_sentence(data)
-    return _claim(
+        agree = f"Agrees with the paper: the final J is {ratio.text(_f2)} x the LQR's, close to it."
+    return record(
         f"approaches_lqr_{cond}",
         f"The policy approaches (but does not reach) the LQR on {cond} targets",
         "Fig. 'Model performance improves during learning': J close to the LQR's dotted line",
         {
             "J_policy": J,
-            "J_LQR": lqr,
+            "J_LQR": spread(lqr),
             "ratio_policy_to_LQR": ratio,
-            "J_optimum_certified_bound": lb,
-            "J_optimum_achieved": ach,
-            "J_policy_early": _J(data.models[cond].early[cond]),
+            "J_optimum_certified_bound": spread(lb),
+            "J_optimum_achieved": spread(ach),
+            "J_policy_early": spread(_J(data.models[cond].early[cond])),
         },
-        holds,
+        [Check("ratio_policy_to_LQR", ratio, "<=", APPROACH_RATIO)],
         f"J_policy / J_LQR <= {APPROACH_RATIO}",
-        comment,
+        {
+            HOLDS: agree,
+            FAILS: f"Our final policy's J is {ratio.text(_f2)} x the LQR's, not close to it. " + _reason_sentence(data),
+        },
+        data.seeds,
     )
 
 
 def stationary_lower_mse(data: ReportData) -> dict:
     frac = data.settings.tail_fraction
     m = {
-        f"{col}_{r}": tail_mean(data.views[r].metrics, f"pred_mse_{col}", frac)
+        f"{col}_{r}": spread(tail_mean(data.views[r].metrics, f"pred_mse_{col}", frac))
         for col in ("1step", "ar")
         for r in REGIMES
     }
-    lower_1 = _easier(m["1step_stationary"], m["1step_moving"])
-    lower_ar = _easier(m["ar_stationary"], m["ar_moving"])
-    holds = lower_1 and lower_ar
-    if holds:
-        comment = (
-            f"Agrees: one-step MSE {m['1step_stationary']:.3g} vs {m['1step_moving']:.3g}, "
-            f"AR MSE {m['ar_stationary']:.3g} vs {m['ar_moving']:.3g} (stationary vs moving)."
-        )
-    else:
-        which = "neither" if not (lower_1 or lower_ar) else ("only the one-step" if lower_1 else "only the AR")
-        comment = (
-            f"For {which} MSE is the stationary-trained model clearly (by {EASIER_MARGIN:.0%}) lower: "
-            f"one-step {m['1step_stationary']:.3g} vs {m['1step_moving']:.3g}, AR {m['ar_stationary']:.3g} "
-            f"vs {m['ar_moving']:.3g} (stationary vs moving). Both are measured on the same 16 "
-            f"evaluation episode kinds played by each model's own policy, one seed each, so small "
-            f"differences may be noise. " + _reason_sentence(data)
-        )
-    return _claim(
+    ratio = {col: spread(m[f"{col}_stationary"].per_seed / m[f"{col}_moving"].per_seed) for col in ("1step", "ar")}
+    lower_1, lower_ar = ratio["1step"].mean < EASIER, ratio["ar"].mean < EASIER
+    numbers = (
+        f"one-step {m['1step_stationary'].text()} vs {m['1step_moving'].text()}, AR {m['ar_stationary'].text()} "
+        f"vs {m['ar_moving'].text()} (stationary vs moving; per seed pair the ratios are {ratio['1step'].text(_f2)} "
+        f"and {ratio['ar'].text(_f2)})"
+    )
+    which = "neither" if not (lower_1 or lower_ar) else ("only the one-step" if lower_1 else "only the AR")
+    return record(
         "stationary_lower_mse",
         "Stationary targets are easier: lower transition prediction MSE",
         "Results text and Fig. 'Model performance...': lower predicted-state MSE for stationary targets",
-        m,
-        holds,
+        {**m, **{f"ratio_{col}_stationary_to_moving": v for col, v in ratio.items()}},
+        [Check(f"ratio_{col}_stationary_to_moving", v, "<", EASIER) for col, v in ratio.items()],
         f"mean MSE of the last {frac:.0%} of iterations at least {EASIER_MARGIN:.0%} lower for the "
-        "stationary-trained model (one-step and AR)",
-        comment,
+        "stationary-trained model than for the moving-trained one of the same seed (one-step and AR)",
+        {
+            HOLDS: f"Agrees: {numbers}.",
+            FAILS: f"For {which} MSE is the stationary-trained model clearly (by {EASIER_MARGIN:.0%}) lower: "
+            f"{numbers}. Both are measured on the same 16 evaluation episode kinds played by each model's own "
+            "policy, so small differences may be noise. " + _reason_sentence(data),
+        },
+        data.seeds,
     )
 
 
 def stationary_better_J(data: ReportData) -> dict:
-    Js = _J(data.models["stationary"].final["stationary"])
-    Jm = _J(data.models["moving"].final["moving"])
-    rs, rm = Js / _J(data.lqr["stationary"]), Jm / _J(data.lqr["moving"])
-    holds = _easier(Js, Jm)
-    comment = (
-        f"Agrees: J {Js:.3f} (stationary model, stationary targets) < {Jm:.3f} (moving model, moving targets)."
-        if holds
-        else f"J {Js:.3f} (stationary) is not clearly (by {EASIER_MARGIN:.0%}) below {Jm:.3f} "
-        "(moving). " + _reason_sentence(data)
-    )
-    comment += f" Relative to the LQR the ratios are {rs:.2f} and {rm:.2f}."
-    return _claim(
+    Js = spread(_J(data.models["stationary"].final["stationary"]))
+    Jm = spread(_J(data.models["moving"].final["moving"]))
+    pair = spread(Js.per_seed / Jm.per_seed)
+    rs = spread(Js.per_seed / float(_J(data.lqr["stationary"])))
+    rm = spread(Jm.per_seed / float(_J(data.lqr["moving"])))
+    tail = f" Relative to the LQR the ratios are {rs.text(_f2)} and {rm.text(_f2)}."
+    return record(
         "stationary_better_J",
         "Stationary targets are easier: better task performance J",
         "Results text: 'a higher evaluation task performance' for stationary targets",
         {
             "J_stationary_model_on_stationary": Js,
             "J_moving_model_on_moving": Jm,
+            "ratio_stationary_to_moving": pair,
             "ratio_to_LQR_stationary": rs,
             "ratio_to_LQR_moving": rm,
         },
-        holds,
+        [Check("ratio_stationary_to_moving", pair, "<", EASIER)],
         f"J of the stationary-trained model on stationary targets at least {EASIER_MARGIN:.0%} below J of "
-        "the moving-trained one on moving targets",
-        comment,
+        "the moving-trained one (same seed) on moving targets",
+        {
+            HOLDS: f"Agrees: J {Js.text()} (stationary model, stationary targets) < {Jm.text()} (moving model, "
+            f"moving targets); per seed pair the ratio is {pair.text(_f2)}." + tail,
+            FAILS: f"J {Js.text()} (stationary) is not clearly (by {EASIER_MARGIN:.0%}) below {Jm.text()} (moving); "
+            f"per seed pair the ratio is {pair.text(_f2)}. " + _reason_sentence(data) + tail,
+        },
+        data.seeds,
     )
 
 
 def predictions_diverge(data: ReportData) -> dict:
     g = data.settings.perturb_gamma
-    m = {}
+    m: dict[str, Spread] = {}
     for r in REGIMES:
-        a0, a60 = data.models[r].ar_final.mse_ar, data.models[r].ar_perturbed.mse_ar
-        m[f"ar_mse_gamma0_{r}_model"] = a0
-        m[f"ar_mse_gamma{g:g}_{r}_model"] = a60
-        m[f"ratio_{r}_model"] = a60 / a0
-    ratios = [m[f"ratio_{r}_model"] for r in REGIMES]
-    holds = min(ratios) >= DIVERGE_RATIO
-    if holds:
-        comment = f"Agrees: the AR MSE grows {min(ratios):.1f}-{max(ratios):.1f} x under γ = {g:g}°."
-    else:
-        comment = f"The AR MSE under γ = {g:g}° is only {min(ratios):.2f} x that at 0° for at least one model. "
-        if min(m[f"ar_mse_gamma0_{r}_model"] for r in REGIMES) > 1e-3:
-            comment += "The predictions are already poor at γ = 0 (AR MSE above 1e-3), so the rotation adds little. "
-        comment += _reason_sentence(data)
-    return _claim(
+        a0, a60 = data.models[r].ar_final.mse_ar, data.models[r].ar_perturbed.mse_ar  # [S]
+        m[f"ar_mse_gamma0_{r}_model"] = spread(a0)
+        m[f"ar_mse_gamma{g:g}_{r}_model"] = spread(a60)
+        m[f"ratio_{r}_model"] = spread(np.asarray(a60) / np.asarray(a0))
+    grows = " and ".join(f"{m[f'ratio_{r}_model'].text(lambda x: f'{x:.1f}')} x ({r} model)" for r in REGIMES)
+    fails = f"The AR MSE under γ = {g:g}° is only {min(m[f'ratio_{r}_model'].mean for r in REGIMES):.2f} x that at 0° "
+    fails += "for at least one model (means over seeds). "
+    if min(m[f"ar_mse_gamma0_{r}_model"].mean for r in REGIMES) > 1e-3:
+        fails += "The predictions are already poor at γ = 0 (AR MSE above 1e-3), so the rotation adds little. "
+    return record(
         "predictions_diverge",
         f"Transition predictions diverge from the true states under γ = {g:g}°",
         "Fig. 'Auto-regressive transition model predictions' (right panel)",
         m,
-        holds,
+        [Check(f"ratio_{r}_model", m[f"ratio_{r}_model"], ">=", DIVERGE_RATIO) for r in REGIMES],
         f"AR MSE at γ = {g:g}° >= {DIVERGE_RATIO} x AR MSE at γ = 0 (both models)",
-        comment,
-    )
-
-
-def _ratios(data: ReportData, sweep: dict, cond: str, gammas) -> list[float]:
-    J0 = float(np.mean(sweep[cond][data.gamma_index(0.0)]))
-    return [float(np.mean(sweep[cond][data.gamma_index(g)])) / J0 for g in gammas]
-
-
-def _names(labels: list[str]) -> str:
-    return ", ".join(label.replace("_", " ") for label in labels)
-
-
-def fail_beyond_90(data: ReportData) -> dict:
-    curves = [("LQR", data.lqr_sweep, c) for c in REGIMES] + [(f"{r}_model", data.models[r].sweep, r) for r in REGIMES]
-    m, per = {}, {}
-    for label, sweep, cond in curves:
-        at120 = min(_ratios(data, sweep, cond, FAIL_GAMMAS))
-        at90 = min(_ratios(data, sweep, cond, BORDER_GAMMAS))
-        at60 = max(_ratios(data, sweep, cond, OK_GAMMAS))
-        m[f"{label}_{cond}_min_J(±120)/J(0)"] = at120
-        m[f"{label}_{cond}_min_J(±90)/J(0)"] = at90
-        m[f"{label}_{cond}_max_J(±60)/J(0)"] = at60
-        per[f"{label} ({cond} targets)"] = (at120, at60)
-    still_reach = [k for k, (a120, _) in per.items() if a120 < FAIL_RATIO]
-    fail_early = [k for k, (_, a60) in per.items() if a60 >= FAIL_RATIO]
-    fail = [a for a, _ in per.values()]
-    ok = [b for _, b in per.values()]
-    holds = not still_reach and not fail_early
-    if holds:
-        comment = (
-            f"Agrees: at ±120° every J is at least {min(fail):.1f} x its γ = 0 value, while at ±60° "
-            f"at most {max(ok):.1f} x."
-        )
-    else:
-        parts = []
-        if still_reach:
-            parts.append(
-                f"at ±120° J is only {min(per[k][0] for k in still_reach):.2f} x its γ = 0 value for "
-                f"{_names(still_reach)}"
-            )
-        if fail_early:
-            parts.append(
-                f"already at ±60° J is {min(per[k][1] for k in fail_early):.1f}-"
-                f"{max(per[k][1] for k in fail_early):.1f} x its γ = 0 value for {_names(fail_early)}"
-            )
-        text = "; ".join(parts)
-        comment = text[:1].upper() + text[1:] + ". "
-        bad = [r for r in REGIMES if _J(data.models[r].final[r]) > APPROACH_RATIO * _J(data.lqr[r])]
-        if bad:
-            comment += (
-                f"The {' and '.join(bad)} model{'s do' if len(bad) > 1 else ' does'} not reach the targets "
-                "well even at γ = 0, so the ratio cannot show a breakdown. " + _reason_sentence(data)
-            )
-        elif any(k.startswith("LQR") for k in fail_early + still_reach):
-            comment += "The LQR itself behaves differently from the paper's description here. " + _reason_sentence(data)
-        else:
-            comment += (
-                "The learned models break down at smaller rotations than the paper reports, i.e. they appear "
-                "less robust to the rotation than the LQR; " + _reason(data)
-            )
-    return _claim(
-        "fail_beyond_90",
-        "Neither the LQR nor the learned models reach the targets once |γ| exceeds about 90°",
-        "Results text and the γ graph of the trajectory figure",
-        m,
-        holds,
-        f"J(±120°) >= {FAIL_RATIO} x J(0) and J(±60°) < {FAIL_RATIO} x J(0), every controller",
-        comment,
-    )
-
-
-def track_lqr(data: ReportData) -> dict:
-    sel = np.abs(data.gammas) <= 60.0
-    m = {}
-    for r in REGIMES:
-        ratio = data.models[r].sweep[r].mean(-1)[sel] / data.lqr_sweep[r].mean(-1)[sel]
-        m[f"mean_ratio_{r}_model_to_LQR"] = float(np.mean(ratio))
-    worst = max(m.values())
-    holds = worst <= TRACK_RATIO
-    comment = (
-        f"Agrees: mean J ratio to the LQR over |γ| <= 60° is at most {worst:.2f}."
-        if holds
-        else f"The learned models' J is on average up to {worst:.2f} x the LQR's over |γ| <= 60°. "
-        + _reason_sentence(data)
-    )
-    return _claim(
-        "track_lqr",
-        "The learned models perform close to the LQR under different perturbations",
-        "Caption of the trajectory figure (γ graph)",
-        m,
-        holds,
-        f"mean over |γ| <= 60° of J_model / J_LQR <= {TRACK_RATIO} (each model on its own targets)",
-        comment,
+        {HOLDS: f"Agrees: the AR MSE grows {grows} under γ = {g:g}°.", FAILS: fails + _reason_sentence(data)},
+        data.seeds,
     )
 
 
 def lqr_overshoot(data: ReportData) -> dict:
     s = data.lqr_states
-    holds = s.overshoot_pct <= OVERSHOOT_PCT
-    if holds and s.overshoot == 0.0:
-        comment = (
+    pct = spread(s.overshoot_pct)
+    if s.overshoot == 0.0:
+        agree = (
             "Agrees in spirit: we measure no overshoot at all (the paper says 'minimal'); the noise-free "
             "LQR approaches the target from one side."
         )
         if s.peak_speed >= 0.999 * s.v_max:
-            comment += f" As in the paper's figure, the speed first saturates at v_max = {s.v_max:g}."
-    elif holds:
-        comment = f"Agrees: {s.overshoot_pct:.2f}% of the distance ({s.overshoot:.3g} units)."
+            agree += f" As in the paper's figure, the speed first saturates at v_max = {s.v_max:g}."
     else:
-        comment = f"The LQR overshoots by {s.overshoot_pct:.1f}% of the distance, more than 'minimal'."
-    return _claim(
+        agree = f"Agrees: {s.overshoot_pct:.2f}% of the distance ({s.overshoot:.3g} units)."
+    return record(
         "lqr_overshoot",
         "The LQR shows only minimal overshoot at the target",
         "Appendix figure 'State dynamics under LQR control'",
-        {"overshoot_pct": s.overshoot_pct, "overshoot_units": s.overshoot, "final_distance": s.final_distance},
-        holds,
-        f"overshoot <= {OVERSHOOT_PCT}% of the distance travelled",
-        comment,
+        {"overshoot_pct": pct, "overshoot_units": spread(s.overshoot), "final_distance": spread(s.final_distance)},
+        [Check("overshoot_pct", pct, "<=", OVERSHOOT_PCT)],
+        f"overshoot <= {OVERSHOOT_PCT}% of the distance travelled (seed-independent)",
+        {HOLDS: agree, FAILS: f"The LQR overshoots by {s.overshoot_pct:.1f}% of the distance, more than 'minimal'."},
+        data.seeds,
     )
 
 
 def all_claims(data: ReportData) -> list[dict]:
+    lqr = {r: float(_J(data.lqr[r])) for r in REGIMES}
+    unreached = [r for r in REGIMES if _J(data.models[r].final[r]).mean() > APPROACH_RATIO * lqr[r]]
     return [
         approaches_lqr(data, "stationary"),
         approaches_lqr(data, "moving"),
         stationary_lower_mse(data),
         stationary_better_J(data),
         predictions_diverge(data),
-        fail_beyond_90(data),
-        track_lqr(data),
+        fail_beyond_90(data, _reason_sentence(data), unreached),
+        track_lqr(data, _reason_sentence(data)),
         lqr_overshoot(data),
     ]
 

@@ -3,14 +3,17 @@ final policies (gamma 0 and the perturbation angle), auto-regressive predictions
 of both models and the LQR, the open-loop optimum (certified bound and achieved J) and the
 perfect-model receding-horizon planner (``jaxtp.report.optimum_numbers``), and the LQR's state evolution.
 
-Evaluations use each run's evaluation key and noise (``jaxtp.evaluate.evaluation_key``), so the
-final policy's J here equals the last row of the run's ``metrics.csv``; the LQR is evaluated
-with the stationary run's key (the runner's LQR reference does the same per run).
+Every learned model's number is computed for every seed of its run, in one program vmapped over
+the seed axis of the checkpoint's parameters. Evaluations use each seed's evaluation key and noise
+(``jaxtp.evaluate.evaluation_key``), so seed ``s``'s final J here equals the last row of seed ``s``
+in the run's ``metrics.csv``. The LQR does not depend on the seed (up to evaluation noise): it is
+evaluated once, with the key of the stationary run's first seed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import jax
@@ -57,15 +60,16 @@ class Settings:
 
 @dataclasses.dataclass
 class ModelNumbers:
-    """One learned model (a training regime): evaluations ``{"stationary", "moving"}``."""
+    """One learned model (a training regime), every seed: evaluations ``{"stationary", "moving"}``
+    of ``EvalResult``s whose leaves carry a leading seed axis (``J [S]``, ``J_per_target [S, 8]``)."""
 
     final: dict
     early: dict
     perturbed: dict  # the final policy at ``perturb_gamma``
-    ar_final: ARPrediction
+    ar_final: ARPrediction  # [S] per seed
     ar_early: ARPrediction
     ar_perturbed: ARPrediction  # the final model on the episodes played at ``perturb_gamma``
-    sweep: dict  # gamma_sweep: {"stationary": [G, 8], "moving": [G, 8]}
+    sweep: dict  # gamma_sweep per seed: {"stationary": [S, G, 8], "moving": [S, G, 8]}
 
 
 @dataclasses.dataclass
@@ -75,9 +79,10 @@ class ReportData:
     models: dict[str, ModelNumbers]
     env: plane.EnvParams  # the evaluation task at gamma = 0 (noise as in training)
     gammas: np.ndarray  # [G]
-    lqr: dict
+    seeds: tuple[int, ...]  # [S] the seeds of both runs (seed i of one is paired with seed i of the other)
+    lqr: dict  # EvalResults without a seed axis (J [], J_per_target [8])
     lqr_perturbed: dict
-    lqr_sweep: dict
+    lqr_sweep: dict  # {"stationary": [G, 8], "moving": [G, 8]}
     optimum: OptimumNumbers  # certified bound, achieved J and receding horizon on the bound's grid
     lqr_states: LQRStates
     timings: dict[str, float]
@@ -93,15 +98,34 @@ def _get(tree):
     return jax.device_get(tree)
 
 
+def first_seed(tree):
+    """The first seed's slice of a per-seed pytree (leaves ``[S, ...]`` -> ``[...]``): the example
+    shown by the trajectory, prediction and animation figures."""
+    return jax.tree.map(lambda a: a[0], tree)
+
+
+@functools.partial(jax.jit, static_argnames=("controller",))
+def evaluate_seeds(keys, controller, params, env_params) -> dict[str, ev.EvalResult]:
+    """``evaluate_both`` for every seed: ``keys [S, 2]``, ``params`` with leaves ``[S, ...]``;
+    the results' leaves gain a leading ``[S]``."""
+    return jax.vmap(lambda k, p: ev.evaluate_both(k, controller, p, env_params))(keys, params)
+
+
+@functools.partial(jax.jit, static_argnames=("controller",))
+def gamma_sweep_seeds(keys, controller, params, env_params, gammas_deg) -> dict[str, jax.Array]:
+    """``gamma_sweep`` for every seed: ``{"stationary": [S, G, 8], "moving": [S, G, 8]}``."""
+    return jax.vmap(lambda k, p: ev.gamma_sweep(k, controller, p, env_params, gammas_deg))(keys, params)
+
+
 def _model_numbers(view: RunView, gammas, settings: Settings) -> ModelNumbers:
     cfg = view.config
     env = cfg.env_params().replace(rotation_deg=0.0)
-    key = ev.evaluation_key(view.final_state)
+    keys = jax.vmap(ev.evaluation_key_of_root)(view.final_state.key)  # [S, 2]: each seed's own noise
     ctrl = ev.policy_controller(cfg, deterministic=True)
     final_p, early_p = view.final_state.policy_params, view.early_state.policy_params
-    final = _get(ev.evaluate_both(key, ctrl, final_p, env))
-    early = _get(ev.evaluate_both(key, ctrl, early_p, env))
-    perturbed = _get(ev.evaluate_both(key, ctrl, final_p, env.replace(rotation_deg=settings.perturb_gamma)))
+    final = _get(evaluate_seeds(keys, ctrl, final_p, env))
+    early = _get(evaluate_seeds(keys, ctrl, early_p, env))
+    perturbed = _get(evaluate_seeds(keys, ctrl, final_p, env.replace(rotation_deg=settings.perturb_gamma)))
     return ModelNumbers(
         final=final,
         early=early,
@@ -109,7 +133,7 @@ def _model_numbers(view: RunView, gammas, settings: Settings) -> ModelNumbers:
         ar_final=ar_prediction(cfg, view.final_state.transition_params, final),
         ar_early=ar_prediction(cfg, view.early_state.transition_params, early),
         ar_perturbed=ar_prediction(cfg, view.final_state.transition_params, perturbed),
-        sweep=_get(ev.gamma_sweep(key, ctrl, final_p, env, gammas)),
+        sweep=_get(gamma_sweep_seeds(keys, ctrl, final_p, env, gammas)),
     )
 
 
@@ -127,7 +151,7 @@ def compute(views: dict[str, RunView], settings: Settings) -> ReportData:
     t0 = time.time()
     base = views["stationary"]
     env = base.config.env_params().replace(rotation_deg=0.0)
-    key = ev.evaluation_key(base.final_state)
+    key = ev.evaluation_key(first_seed(base.final_state))
     lqr_ctrl, K = LQRController(float(env.u_max)), LQRController.params(float(env.kappa))
     lqr = _get(ev.evaluate_both(key, lqr_ctrl, K, env))
     lqr_perturbed = _get(ev.evaluate_both(key, lqr_ctrl, K, env.replace(rotation_deg=settings.perturb_gamma)))
@@ -151,6 +175,7 @@ def compute(views: dict[str, RunView], settings: Settings) -> ReportData:
         models=models,
         env=env,
         gammas=gammas,
+        seeds=base.seeds,
         lqr=lqr,
         lqr_perturbed=lqr_perturbed,
         lqr_sweep=lqr_sweep,

@@ -5,6 +5,8 @@ perfect-model receding-horizon planner, on stationary and moving targets.
 Also the evaluation scripts' ``sweep.png`` and ``sweep.csv``. A curve is a ``gamma_sweep``-shaped
 dict ``{"stationary": [G, 8], "moving": [G, 8]}`` on the common grid ``gammas``,
 or on its own grid when it carries ``"gammas": [B]`` (the optimum is computed on a coarser one).
+A learned model's curve carries every seed, ``{"stationary": [S, G, 8], ..., "seeds": [S]}``: it is
+drawn as the mean over seeds with a min-max band, and its CSV rows name the seed.
 """
 
 from __future__ import annotations
@@ -19,21 +21,32 @@ TITLE = "Evaluation cost J against the control rotation γ"
 
 
 def sweep_mean(sweep: dict) -> dict[str, np.ndarray]:
-    """``{"stationary": [G], "moving": [G]}``: mean J over the 8 targets of a ``gamma_sweep``."""
+    """``{"stationary": [G], "moving": [G]}``: mean J over the 8 targets of a ``gamma_sweep``
+    (``[S, G]`` for a per-seed sweep)."""
     return {c: np.asarray(sweep[c], np.float64).mean(axis=-1) for c in CONDITIONS}
 
 
+def _per_seed(sweep: dict, c: str) -> tuple[list, np.ndarray]:
+    """``(seed labels [S], J [S, G, 8])``; a seed-independent curve has the one label ``""``."""
+    per = np.asarray(sweep[c], np.float64)
+    if "seeds" in sweep:
+        return [int(s) for s in sweep["seeds"]], per
+    return [""], per[None]
+
+
 def write_gamma_csv(path, gammas, curves: dict[str, dict]):
-    """``gamma_deg,controller,condition,J_mean,J_target0..7``; ``curves``: label -> sweep."""
+    """``gamma_deg,controller,condition,seed,J_mean,J_target0..7``; ``curves``: label -> sweep
+    (``seed`` empty for a seed-independent curve)."""
     rows = []
     for label, sweep in curves.items():
         for c in CONDITIONS:
-            per = np.asarray(sweep[c], np.float64)
-            for g, row in zip(np.asarray(sweep.get("gammas", gammas), np.float64), per):
-                rows.append([float(g), label, c, float(row.mean()), *row.tolist()])
+            seeds, per = _per_seed(sweep, c)
+            for seed, per_g in zip(seeds, per):
+                for g, row in zip(np.asarray(sweep.get("gammas", gammas), np.float64), per_g):
+                    rows.append([float(g), label, c, seed, float(row.mean()), *row.tolist()])
     n = np.asarray(next(iter(curves.values()))["stationary"]).shape[-1]
     return write_csv(
-        path, ["gamma_deg", "controller", "condition", "J_mean", *[f"J_target{i}" for i in range(n)]], rows
+        path, ["gamma_deg", "controller", "condition", "seed", "J_mean", *[f"J_target{i}" for i in range(n)]], rows
     )
 
 
@@ -60,8 +73,8 @@ STYLES = {
 
 def plot_gamma_sweep(path, gammas, curves: dict[str, dict], title: str = TITLE, fail_gamma: float | None = None):
     """One panel per target condition, one line per label of ``curves`` (label -> sweep; the
-    labels of ``STYLES`` keep their style, others take the colour cycle); ``fail_gamma``: dashed
-    lines at +-that angle. Writes a PNG."""
+    labels of ``STYLES`` keep their style, others take the colour cycle; a per-seed sweep: the mean
+    with a min-max band); ``fail_gamma``: dashed lines at +-that angle. Writes a PNG."""
     gammas = np.asarray(gammas, np.float64)
     full_circle = gammas.size > 0 and gammas.min() <= -180 and gammas.max() >= 180
     fig = canvas.new_figure("gamma_sweep")
@@ -70,7 +83,9 @@ def plot_gamma_sweep(path, gammas, curves: dict[str, dict], title: str = TITLE, 
         for i, (label, sweep) in enumerate(curves.items()):
             style = STYLES.get(label, dict(color=f"C{i % 10}", ls="-", marker="o"))
             x = np.asarray(sweep.get("gammas", gammas), np.float64)  # a curve may carry its own grid
-            ax.plot(x, sweep_mean(sweep)[c], ms=3.5, lw=1.5, label=label, **style)
+            seeds, per = _per_seed(sweep, c)
+            note = f" (mean of {len(seeds)} seeds)" if len(seeds) > 1 else ""
+            canvas.mean_band(ax, x, per.mean(-1), label + note, ms=3.5, lw=1.5, **style)
         if fail_gamma is not None:
             for g in (-fail_gamma, fail_gamma):
                 ax.axvline(g, color="0.6", lw=0.8, ls="--")

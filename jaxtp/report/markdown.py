@@ -1,5 +1,6 @@
 """``report.md``: configuration, wall times, the claims table, the figures inline (relative
-paths) and the J table, all generated from the numbers."""
+paths) and the J table, all generated from the numbers. A number measured on several seeds is
+shown as ``mean [min–max]``."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 
 from jaxtp.config import TrainConfig
 from jaxtp.report import claims as cl
+from jaxtp.report.claims_spread import VERDICTS, spread
 from jaxtp.report.data import ReportData
 
 
@@ -38,11 +40,16 @@ def _cell(text) -> str:
     return str(text).replace("|", "\\|")
 
 
+def _seeds_text(values) -> str:
+    """``mean [min–max]`` of per-seed values (a single value alone)."""
+    return spread(values).text(_fmt)
+
+
 def claims_table(claims: list[dict]) -> list[str]:
     lines = ["| # | Paper's claim | Where in the paper | Measured | Criterion | Verdict |", "|---|---|---|---|---|---|"]
     for i, c in enumerate(claims, 1):
-        measured = "<br>".join(f"{_cell(k)} = {_fmt(v)}" for k, v in c["measured"].items())
-        verdict = "**holds**" if c["holds"] else "**does not hold**"
+        measured = "<br>".join(f"{_cell(k)} = {_seeds_text(v['per_seed'])}" for k, v in c["measured"].items())
+        verdict = f"**{c['verdict']}**"
         lines.append(
             f"| {i} | {_cell(c['claim'])} | {_cell(c['paper'])} | {measured} | {_cell(c['criterion'])} | {verdict} |"
         )
@@ -60,12 +67,12 @@ def j_table(data: ReportData) -> list[str]:
         v, m = data.views[r], data.models[r]
         lines.append(
             f"| policy trained on {r} targets, iteration {v.early_iteration} ({v.early_source}) | "
-            f"{_fmt(m.early['stationary'].J)} | {_fmt(m.early['moving'].J)} | – | – |"
+            f"{_seeds_text(m.early['stationary'].J)} | {_seeds_text(m.early['moving'].J)} | – | – |"
         )
         lines.append(
             f"| policy trained on {r} targets, final (iteration {v.final_iteration}) | "
-            f"{_fmt(m.final['stationary'].J)} | {_fmt(m.final['moving'].J)} | "
-            f"{_fmt(m.perturbed['stationary'].J)} | {_fmt(m.perturbed['moving'].J)} |"
+            f"{_seeds_text(m.final['stationary'].J)} | {_seeds_text(m.final['moving'].J)} | "
+            f"{_seeds_text(m.perturbed['stationary'].J)} | {_seeds_text(m.perturbed['moving'].J)} |"
         )
     lines.append(
         f"| LQR | {_fmt(data.lqr['stationary'].J)} | {_fmt(data.lqr['moving'].J)} | "
@@ -146,7 +153,9 @@ def write_report(
     generated: str,
 ) -> Path:
     out = Path(path).parent
-    n_hold = sum(c["holds"] for c in claims)
+    count = {v: sum(c["verdict"] == v for c in claims) for v in VERDICTS}
+    n_seeds = len(data.seeds)
+    seeds = f"seed {data.seeds[0]}" if n_seeds == 1 else f"seeds {', '.join(map(str, data.seeds))}"
     L = [
         "# Reproduction report: Huebotter et al. 2022, "
         "*Learning Policies for Continuous Control via Transition Models*",
@@ -163,15 +172,20 @@ def write_report(
         "",
     ]
     L += [
-        f"Of the paper's {len(claims)} claims checked below, **{n_hold} hold** and "
-        f"**{len(claims) - n_hold} do not hold** "
-        "by our numbers and the stated criteria (thresholds are ours; the paper gives none).",
+        f"Of the paper's {len(claims)} claims checked below, **{count['holds']} "
+        f"{'holds' if count['holds'] == 1 else 'hold'}**, **{count['mixed']} {'is' if count['mixed'] == 1 else 'are'} "
+        f"mixed** and **{count['does not hold']} {'does' if count['does not hold'] == 1 else 'do'} not hold** "
+        f"by our numbers over {n_seeds} seed{'s' if n_seeds > 1 else ''} per training regime ({seeds}) and the "
+        "stated criteria (thresholds are ours; the paper gives none). Every measured number is the mean over "
+        "the seeds with its [min–max]; a claim holds where the mean and every seed meet its criterion, does not "
+        "hold where neither the mean nor any seed does, and is mixed otherwise (the spread crosses the "
+        "threshold). A comparison of the two regimes pairs seed i of one with seed i of the other.",
         "",
     ]
     L += ["## Claims", ""] + claims_table(claims) + [""]
     L += ["### Where we differ and why", ""]
     for i, c in enumerate(claims, 1):
-        L.append(f"{i}. *{c['claim']}* — {'holds' if c['holds'] else 'does not hold'}. {c['comment']}")
+        L.append(f"{i}. *{c['claim']}* — {c['verdict']}. {c['comment']}")
     gap = cl.budget_gap(data.views["stationary"].config)
     L += [
         "",
@@ -189,9 +203,9 @@ def write_report(
         [
             "## J on the 8-target task",
             "",
-            "J = Δt Σ |position − target| over the 200 steps, mean over the 8 targets (units · s). "
-            "Policies and the LQR are evaluated with the paper's noise and the evaluation key of the training metrics. "
-            + optimum_sentence(data),
+            "J = Δt Σ |position − target| over the 200 steps, mean over the 8 targets (units · s); policies: mean "
+            "over the seeds [min–max]. Policies and the LQR are evaluated with the paper's noise and the evaluation "
+            "key of the training metrics (each seed its own; the LQR the first seed's). " + optimum_sentence(data),
             "",
         ]
         + j_table(data)
@@ -235,7 +249,10 @@ def write_report(
         "30 warm-up steps, 100 predicted steps); J claims use the final policy.",
         "- The paper's trajectory caption names the LQR panels 'C & D'; "
         "we read it as C & G (γ = 0) and D & H (γ = 60°).",
-        "- One seed per training regime: differences of a few percent are within what another seed could change.",
+        f"- {n_seeds} seed{'s' if n_seeds > 1 else ''} per training regime ({seeds}), trained in one vmapped "
+        "program per regime; every learned model's number is computed for each seed. The LQR, the optimum and the "
+        "receding-horizon planner do not depend on the training seed. The figures of single episodes (predictions, "
+        f"trajectories, animation) show seed {data.seeds[0]}.",
         "",
     ]
     L += ["## Files", ""] + [f"- `{_rel(p, out)}`" for p in csvs] + ["- `results.json` (every number above)", ""]

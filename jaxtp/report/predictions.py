@@ -4,8 +4,10 @@ predictions, given the recorded future actions, over the true states; three pane
 training, at the end, at the end with the episode played under gamma = 60 degrees).
 
 The episodes are the 16 evaluation episodes (8 stationary, 8 moving targets) played by the
-policy of the same iteration, with the evaluation noise of the training metrics, so the MSE at
-gamma = 0 equals the run's ``pred_mse_1step`` / ``pred_mse_ar`` of that iteration.
+policy of the same iteration and seed, with the evaluation noise of the training metrics, so the
+MSE at gamma = 0 equals the run's ``pred_mse_1step`` / ``pred_mse_ar`` of that iteration and seed.
+``ar_prediction`` computes every seed in one program (vmapped over the seed axis); the figure
+shows one seed (``ARPrediction.seed``).
 """
 
 from __future__ import annotations
@@ -25,30 +27,39 @@ from jaxtp.report.tables import write_csv
 
 @dataclasses.dataclass
 class ARPrediction:
-    mse_1step: float
-    mse_ar: float
+    """Per seed (leading ``[S]``) or, from ``seed(i)``, of one seed (no seed axis)."""
+
+    mse_1step: np.ndarray  # [S]
+    mse_ar: np.ndarray  # [S]
     warmup: int
-    preds: np.ndarray  # [horizon, 16, 4]: preds[k] predicts obs[warmup + k]
-    obs: np.ndarray  # [16, T+1, 4] the recorded (observed) states
+    preds: np.ndarray  # [S, horizon, 16, 4]: preds[s, k] predicts obs[s, :, warmup + k]
+    obs: np.ndarray  # [S, 16, T+1, 4] the recorded (observed) states
+
+    def seed(self, index: int) -> "ARPrediction":
+        """Seed ``index`` alone: ``mse_* []``, ``preds [horizon, 16, 4]``, ``obs [16, T+1, 4]``."""
+        return ARPrediction(self.mse_1step[index], self.mse_ar[index], self.warmup, self.preds[index], self.obs[index])
 
 
 @functools.lru_cache(maxsize=None)
 def _ar_program(cfg: TrainConfig):
-    def run(params, episodes):
-        return alg.autoregressive_mse(params, cfg, episodes, cfg.warmup_steps, cfg.ar_horizon)
+    def run(params, results):
+        episodes = evaluation_episodes(results)
+        one, ar, preds = alg.autoregressive_mse(params, cfg, episodes, cfg.warmup_steps, cfg.ar_horizon)
+        return one, ar, preds, episodes.obs
 
-    return jax.jit(run)
+    return jax.jit(jax.vmap(run))
 
 
 def ar_prediction(cfg: TrainConfig, transition_params, results: dict) -> ARPrediction:
-    """Auto-regressive predictions of ``transition_params`` on the episodes of ``results``."""
-    episodes = evaluation_episodes(results)
-    one, ar, preds = jax.device_get(_ar_program(cfg)(transition_params, episodes))
-    return ARPrediction(float(one), float(ar), cfg.warmup_steps, np.asarray(preds), np.asarray(episodes.obs))
+    """Auto-regressive predictions of every seed's ``transition_params`` (leaves ``[S, ...]``) on
+    that seed's episodes of ``results`` (``{"stationary", "moving"}`` with leaves ``[S, 8, ...]``)."""
+    one, ar, preds, obs = jax.device_get(_ar_program(cfg)(transition_params, results))
+    return ARPrediction(np.asarray(one), np.asarray(ar), cfg.warmup_steps, np.asarray(preds), np.asarray(obs))
 
 
 def write_predictions_csv(path, panels: dict[str, dict[str, ARPrediction]], episode: int, dt: float):
-    """``regime,panel,step,t_s,<true x1..v2>,<pred x1..v2>`` (pred empty in the warm-up)."""
+    """``regime,panel,step,t_s,<true x1..v2>,<pred x1..v2>`` (pred empty in the warm-up) of
+    one-seed predictions (``ARPrediction.seed``)."""
     rows = []
     for regime, by_panel in panels.items():
         for panel, p in by_panel.items():
@@ -72,7 +83,7 @@ def write_predictions_csv(path, panels: dict[str, dict[str, ARPrediction]], epis
 def plot_predictions(
     path, name: str, panels: dict[str, ARPrediction], titles: dict[str, str], episode: int, dt: float, suptitle: str
 ):
-    """Rows = the four state variables, columns = ``panels`` (label -> prediction)."""
+    """Rows = the four state variables, columns = ``panels`` (label -> one seed's prediction)."""
     from matplotlib import cm
     from matplotlib.colors import Normalize
 

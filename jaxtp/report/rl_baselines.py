@@ -176,10 +176,8 @@ def plot_rl_baselines(path, data: dict, lqr: dict, optimum: dict) -> Path:
             colour = _colour(label)
             ls = styles[seen.get(colour, 0) % len(styles)]  # a second budget of one algorithm: dashed
             seen[colour] = seen.get(colour, 0) + 1
-            x = np.maximum(steps, 1)
-            mean = np.nanmean(J, 0)
-            ax.plot(x, mean, ls, color=colour, lw=1.6, label=f"{label} (mean of {J.shape[0]})")
-            ax.fill_between(x, np.nanmin(J, 0), np.nanmax(J, 0), color=colour, alpha=0.15, lw=0)
+            label = f"{label} (mean of {J.shape[0]})"
+            canvas.mean_band(ax, np.maximum(steps, 1), J, label, colour, alpha=0.15, ls=ls, lw=1.6)
         ax.axhline(lqr.get(regime, np.nan), color=canvas.COLOURS["lqr"], ls=":", lw=1.8, label="LQR")
         ax.axhline(
             optimum.get(regime, np.nan),

@@ -1,6 +1,6 @@
 """The two training runs a report is made of, read back from disk: config, final state, an
 early state (the snapshot ``scripts/reproduce.py`` keeps in ``<run>/snapshots/``), metrics and
-wall time.
+wall time, of every seed (a run of ``S`` seeds trained them in one vmapped program).
 
 Layout of a reproduction (``scripts/reproduce.py``)::
 
@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import numpy as np
 
 from jaxtp.config import TrainConfig
 from jaxtp.run import checkpoint as ckpt
@@ -29,18 +30,19 @@ SNAPSHOTS = "snapshots"
 
 @dataclasses.dataclass
 class RunView:
-    """One run, seed 0 (a multi-seed run contributes its first seed)."""
+    """One run, every seed: the states carry a leading seed axis ``[S]`` (also when ``S = 1``)."""
 
     name: str
     path: Path
     config: TrainConfig
-    final_state: Any  # TrainState
+    seeds: tuple[int, ...]  # [S] the seeds: config.seed .. config.seed + S - 1
+    final_state: Any  # TrainState, leaves [S, ...]
     final_iteration: int
-    early_state: Any  # TrainState
+    early_state: Any  # TrainState, leaves [S, ...]
     early_iteration: int
     early_source: str  # "snapshot" | "earliest kept checkpoint" | "final state (no earlier one saved)"
-    metrics: list[dict]  # rows of seed 0, one per iteration
-    wall_s: float  # training wall time
+    metrics: list[dict]  # rows of every seed (column "seed"), by seed then iteration
+    wall_s: float  # training wall time (all seeds together)
 
 
 def early_iteration(iterations: int) -> int:
@@ -70,8 +72,9 @@ def run_dirs(root: Path) -> dict[str, Path]:
     )
 
 
-def _seed0(state, seeds: int):
-    return state if seeds == 1 else jax.tree.map(lambda a: a[0], state)
+def _seed_axis(state, seeds: int):
+    """``state`` with a leading seed axis (a single-seed run's state has none on disk)."""
+    return jax.tree.map(lambda a: np.asarray(a)[None], state) if seeds == 1 else state
 
 
 def _early(run_dir: Path, cfg: TrainConfig, seeds: int, final_iteration: int):
@@ -84,7 +87,7 @@ def _early(run_dir: Path, cfg: TrainConfig, seeds: int, final_iteration: int):
             except ckpt.CheckpointError:
                 continue
             if int(manifest["iteration"]) < final_iteration or folder.name == SNAPSHOTS:
-                return _seed0(state, seeds), int(manifest["iteration"]), source
+                return _seed_axis(state, seeds), int(manifest["iteration"]), source
     return None
 
 
@@ -98,10 +101,11 @@ def _wall_s(run_dir: Path, rows: list[dict]) -> float:
 def load_view(run_dir: Path, name: str) -> RunView:
     """Read one run; ``ConfigError`` when it is not a run or has no usable checkpoint."""
     saved = load_run(run_dir)
-    final_state = saved.seed_state(0)
-    final_iteration = int(jax.device_get(final_state.iteration))
-    rows = sorted(saved.metric_rows(0), key=lambda r: r["iteration"])
-    if not rows:
+    final_state = _seed_axis(saved.state, saved.seeds)
+    final_iteration = int(np.asarray(jax.device_get(final_state.iteration))[0])
+    seeds = tuple(saved.config.seed + i for i in range(saved.seeds))
+    rows = sorted(saved.metrics, key=lambda r: (r["seed"], r["iteration"]))
+    if not rows or any(not saved.metric_rows(i) for i in range(saved.seeds)):
         raise ConfigError(f"{run_dir} has no metrics yet (train at least one iteration)")
     early = _early(Path(run_dir), saved.config, saved.seeds, final_iteration)
     if early is None:
@@ -110,6 +114,7 @@ def load_view(run_dir: Path, name: str) -> RunView:
         name=name,
         path=Path(run_dir),
         config=saved.config,
+        seeds=seeds,
         final_state=final_state,
         final_iteration=final_iteration,
         early_state=early[0],
@@ -121,9 +126,21 @@ def load_view(run_dir: Path, name: str) -> RunView:
 
 
 def load_views(root: Path | None = None, dirs: dict[str, Path] | None = None) -> dict[str, RunView]:
-    """Both runs, from a reproduction folder ``root`` or explicit ``dirs``."""
+    """Both runs, from a reproduction folder ``root`` or explicit ``dirs``; ``ConfigError`` when
+    they do not train the same seeds (the claims compare seed ``i`` of one with seed ``i`` of the other)."""
     if dirs is None:
         if root is None:
             raise ValueError("load_views needs a reproduction folder (root) or the run directories (dirs)")
         dirs = run_dirs(root)
-    return {name: load_view(dirs[name], name) for name in REGIMES}
+    views = {name: load_view(dirs[name], name) for name in REGIMES}
+    seeds = {name: v.seeds for name, v in views.items()}
+    if len(set(seeds.values())) > 1:
+        raise ConfigError(
+            "the runs must train the same seeds (the claims pair seed i of one with seed i of the other), got "
+            + ", ".join(f"{name} {_seed_range(s)}" for name, s in seeds.items())
+        )
+    return views
+
+
+def _seed_range(seeds: tuple[int, ...]) -> str:
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]}"
