@@ -82,7 +82,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--rl-seeds", type=int, default=None, metavar="K", help="seeds of --rl-steps (default 3; tiny 1)")
     p.add_argument(
         "--rl-dir",
-        type=Path,
+        type=str,
         default=None,
         metavar="DIR",
         help="read SAC/PPO curves from DIR/*/curve.csv (baselines_rl.py --out); default: FROM/rl with "
@@ -179,9 +179,12 @@ def check_report_knobs(args) -> dict:
     if args.rh_iters is not None:
         settings_kw["rh_iters"] = check_int_range("--rh-iters", args.rh_iters, 1)
     if args.gamma_step is not None:
-        step = check_float32("--gamma-step", args.gamma_step, "dividing 180 degrees", lambda x: 0 < x <= 180)
-        if 180.0 % step != 0 or 360.0 / step + 1 > MAX_GAMMAS:
-            raise ConfigError(f"--gamma-step must divide 180 degrees into at most {MAX_GAMMAS} angles, got {step!r}")
+        step = check_float32("--gamma-step", args.gamma_step, "dividing 60 degrees", lambda x: 0 < x <= 60)
+        if 60.0 % step != 0 or 360.0 / step + 1 > MAX_GAMMAS:
+            raise ConfigError(
+                f"--gamma-step must divide 60 degrees (the claims read J at ±60° and ±120°) with at most "
+                f"{MAX_GAMMAS} angles over -180..180, got {step!r}"
+            )
         settings_kw["gamma_step"] = step
     return settings_kw
 
@@ -215,7 +218,7 @@ def rl_curves(args, name: str, out: Path, from_dir: Path | None, wall: dict) -> 
     if args.rl_dir is not None:
         if str(args.rl_dir) == "none":
             return None, []
-        return args.rl_dir, [f"SAC/PPO curves read from `{args.rl_dir}` (written by scripts/baselines_rl.py)."]
+        return Path(args.rl_dir), [f"SAC/PPO curves read from `{args.rl_dir}` (written by scripts/baselines_rl.py)."]
     steps = args.rl_steps
     if steps is None and from_dir is None and name == "tiny":
         steps = RL_TINY["steps"]

@@ -148,7 +148,7 @@ def base_args(parser: argparse.ArgumentParser, run_fixture: str) -> list[str]:
         ("--out", "out"),
         ("--iterations", "1"),
         ("--open-loop-steps", "2"),
-        ("--gamma-step", "90"),
+        ("--gamma-step", "60"),
         ("--override", "iterations=2"),
     ):
         if option in have:

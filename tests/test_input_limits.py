@@ -178,3 +178,19 @@ def test_matrix_and_lists():
             val.parse_matrix2x2("--action-map", bad)
     with pytest.raises(ConfigError, match="at most 2 items|1 to 2 items"):
         val.parse_float_list("--gammas", "1,2,3", 2, val.check_angle_deg)
+
+
+@pytest.mark.parametrize(
+    "args, shown",
+    [
+        (["--rl-dir", ""], "--rl-dir must name a folder"),  # Path("") was "." and accepted
+        (["--gamma-step", "90"], "--gamma-step"),  # the claims' ±60° / ±120° were off its grid: a KeyError
+        (["--gamma-step", "45"], "--gamma-step"),
+    ],
+)
+def test_reproduce_refuses_an_empty_rl_dir_and_a_grid_without_60_and_120(capsys, tmp_path, args, shown):
+    """Found by the fuzz test (``make fuzz``): both used to train first and then fail with exit 1."""
+    main = load_script(ROOT / "scripts" / "reproduce.py").main
+    out = tmp_path / "out"
+    line = assert_exits_2_with_one_line(main, ["--preset", "tiny", "--out", str(out), *args], capsys)
+    assert shown in line and not out.exists()

@@ -45,8 +45,8 @@ class Settings:
     gif_stride: int = 4  # animate every 4th step
 
     def validate(self) -> "Settings":
-        if not (self.gamma_step > 0 and 180.0 % self.gamma_step == 0):
-            raise ConfigError(f"gamma step must divide 180 degrees, got {self.gamma_step!r}")
+        if not (self.gamma_step > 0 and 60.0 % self.gamma_step == 0):  # the claims read ±60° and ±120°
+            raise ConfigError(f"gamma step must divide 60 degrees, got {self.gamma_step!r}")
         if not (self.bound_gamma_step == 0 or (self.bound_gamma_step > 0 and 180.0 % self.bound_gamma_step == 0)):
             raise ConfigError(f"bound gamma step must be 0 or divide 180 degrees, got {self.bound_gamma_step!r}")
         if self.refine_steps < 0:
