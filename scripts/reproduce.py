@@ -173,6 +173,21 @@ def train_regime(
     train(exists)
 
 
+def _trained_with(dirs: dict[str, Path]) -> str | None:
+    """``"from existing runs, trained with the quick preset"`` when every run's config.json names
+    the same preset, else None (the report then says only "from existing runs")."""
+    import json
+
+    names = set()
+    for d in dirs.values():
+        try:
+            names.add(json.loads((d / "config.json").read_text()).get("preset"))
+        except (OSError, ValueError, AttributeError):
+            return None
+    name = names.pop() if len(names) == 1 else None
+    return f"from existing runs, trained with the {name} preset" if isinstance(name, str) else None
+
+
 def check_report_knobs(args) -> dict:
     """The hidden report knobs, checked before any JAX import (``Settings.validate`` again later)."""
     settings_kw: dict[str, Any] = dict(REPORT_SETTINGS.get(args.preset or "paper", {}))
@@ -274,7 +289,7 @@ def main(argv=None) -> int:
     settings = Settings(**settings_kw).validate()
     if from_dir is not None:
         dirs = run_dirs(from_dir)
-        label = f"{args.preset} (report settings), runs from {from_dir}" if args.preset else None
+        label = f"{args.preset} (report settings), runs from {from_dir}" if args.preset else _trained_with(dirs)
     else:
         assert cfgs is not None
         dirs = {r: out / "runs" / r for r in REGIMES}

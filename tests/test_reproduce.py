@@ -427,3 +427,16 @@ def test_seeds_default_by_preset(script):
     assert script.check_seeds(none, "tiny", None) == script.SEEDS_BY_PRESET["tiny"] >= 2
     assert script.check_seeds(none, "quick", None) == script.check_seeds(none, "paper", None) == 3
     assert script.check_seeds(argparse.Namespace(seeds=5, from_dir=None), "tiny", None) == 5
+
+
+def test_a_report_from_existing_runs_names_the_preset_they_were_trained_with(tmp_path):
+    trained_with = load_script(SCRIPT)._trained_with
+    dirs = {r: tmp_path / r for r in ("stationary", "moving")}
+    for d in dirs.values():
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({"config": {}, "seeds": 3, "preset": "quick"}))
+    assert trained_with(dirs) == "from existing runs, trained with the quick preset"
+    (dirs["moving"] / "config.json").write_text(json.dumps({"config": {}, "seeds": 3, "preset": "paper"}))
+    assert trained_with(dirs) is None  # two presets: the report says only "from existing runs"
+    (dirs["moving"] / "config.json").unlink()
+    assert trained_with(dirs) is None

@@ -142,7 +142,8 @@ def record(cid, claim, paper, measured: dict[str, Spread], checks, criterion, te
     v = decide(checks, seeds)
     if v.verdict == MIXED:
         mean_text = texts[HOLDS if v.mean_met else FAILS]
-        comment = f"{v.reason} On the mean: {mean_text[:1].lower()}{mean_text[1:]}"
+        keep = mean_text[1:2] in (" ", "_") or mean_text[:2].isupper()  # "J 0.38 ...", "AR ..." stay
+        comment = f"{v.reason} On the mean: {mean_text if keep else mean_text[:1].lower() + mean_text[1:]}"
     else:
         comment = texts[v.verdict]
     return {
