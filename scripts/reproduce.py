@@ -135,20 +135,10 @@ def train_regime(
     from jaxtp.run.runner import run_training
 
     def train(resume: bool, stop_after: int | None = None) -> None:
-        bar = Progress(cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)) if progress else None
-
-        def progress_fn(iteration: int, row: dict) -> None:
-            if bar is not None and row["seed"] == cfg.seed + n_seeds - 1:  # one line per iteration: the last seed's
-                bar(iteration, row)
-
+        total = cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)
+        bar = Progress(total, seed=cfg.seed + n_seeds - 1) if progress else None  # the last seed's line
         run_training(
-            cfg,
-            run_dir,
-            n_seeds=n_seeds,
-            resume=resume,
-            stop_after=stop_after,
-            progress_fn=None if bar is None else progress_fn,
-            preset=preset_name,
+            cfg, run_dir, n_seeds=n_seeds, resume=resume, stop_after=stop_after, progress_fn=bar, preset=preset_name
         )
         if bar is not None:
             bar.close()
@@ -176,16 +166,14 @@ def train_regime(
 def _trained_with(dirs: dict[str, Path]) -> str | None:
     """``"from existing runs, trained with the quick preset"`` when every run's config.json names
     the same preset, else None (the report then says only "from existing runs")."""
-    import json
+    from jaxtp.run.files import load_run_info
 
-    names = set()
-    for d in dirs.values():
-        try:
-            names.add(json.loads((d / "config.json").read_text()).get("preset"))
-        except (OSError, ValueError, AttributeError):
-            return None
+    try:
+        names = {load_run_info(d)[2] for d in dirs.values()}
+    except ConfigError:
+        return None
     name = names.pop() if len(names) == 1 else None
-    return f"from existing runs, trained with the {name} preset" if isinstance(name, str) else None
+    return None if name is None else f"from existing runs, trained with the {name} preset"
 
 
 def check_report_knobs(args) -> dict:

@@ -130,13 +130,19 @@ def main(argv=None) -> int:
     from jaxtp.run.progress import JsonLines, Progress
     from jaxtp.run.runner import TrainingStopped, run_training
 
-    progress = None if args.no_progress else JsonLines() if args.json_progress else Progress(cfg.iterations)
+    last_seed = cfg.seed + max(n_seeds, 1) - 1  # one progress line per iteration: the last seed's
+    progress = (
+        None
+        if args.no_progress
+        else JsonLines(seed=last_seed)
+        if args.json_progress
+        else Progress(cfg.iterations, seed=last_seed)
+    )
     loggers = make_loggers(logger_names, out, config={**cfg.to_dict(), "seeds": n_seeds})
-    last_seed = cfg.seed + max(n_seeds, 1) - 1
 
     def progress_fn(iteration: int, row: dict) -> None:
         loggers(iteration, row)  # every seed's row
-        if progress is not None and row["seed"] == last_seed:  # one progress line per iteration
+        if progress is not None:
             progress(iteration, row)
 
     try:

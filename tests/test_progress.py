@@ -58,3 +58,13 @@ def test_json_lines_one_object_per_iteration():
     lines = out.getvalue().splitlines()
     assert [json.loads(x)["iteration"] for x in lines] == [3, 4]
     assert json.loads(lines[0]) == ROW and json.loads(lines[1])["policy_loss"] is None
+
+
+def test_given_a_seed_both_callbacks_show_only_its_rows():
+    line, lines = io.StringIO(), io.StringIO()
+    bar, log = pg.Progress(10, stream=line, seed=1), pg.JsonLines(lines, seed=1)
+    for seed in (0, 1, 2):  # the runner calls once per seed, in seed order
+        bar(3, {**ROW, "seed": seed, "J_stationary": 0.1 * (seed + 1)})
+        log(3, {**ROW, "seed": seed})
+    assert len(line.getvalue().splitlines()) == 1 and "J_stat 0.200" in line.getvalue()
+    assert [json.loads(x)["seed"] for x in lines.getvalue().splitlines()] == [1]
