@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from jaxtp import imagine_fm
 from jaxtp.config import TrainConfig
-from jaxtp.losses import gaussian_nll, policy_loss
+from jaxtp.losses import gaussian_nll, policy_loss, target_gain
 from jaxtp.memory import Episodes
 from jaxtp.models import TransitionModel, make_policy, sample_action, sample_next, transition_fm
 from jaxtp.models.gru_scan import gru_scan
@@ -176,7 +176,7 @@ def imagined_loss(policy_params, transition_params, cfg: TrainConfig, episodes: 
 
     keys = jax.random.split(k_steps, r)
     _, x_seq = jax.lax.scan(imagine, (h, p_carry, x_hat), (target[w : w + r], keys))  # [r, n, 4]
-    return policy_loss(x_seq, target[w + 1 : w + r + 1])
+    return policy_loss(x_seq, target[w + 1 : w + r + 1], target_gain(cfg.velocity_gain))
 
 
 def autoregressive_mse(transition_params, cfg: TrainConfig, episodes: Episodes, warmup: int, horizon: int):

@@ -62,6 +62,9 @@ class TrainConfig:
     policy_batch_size: int = 1024  # N_pi
     warmup_steps: int = 30  # w
     unroll_steps: int = 20  # r
+    # x_g of the velocity components in the policy loss: the appendix's 0 (only the position
+    # counts); the LQR's Q weighs the velocity error by 0.1 (docs/rotation).
+    velocity_gain: float = 0.0
     policy_rollouts: int = 0  # 0: floor(T/w) rollouts at offsets k*w (paper); R > 0: R random offsets
     policy_delay: int = 0  # iterations before pi starts learning (0: from the first, as the paper)
     # --- choices the paper leaves open (defaults: the paper's reading) ---
@@ -129,7 +132,7 @@ _POSITIVE_INTS = (
     "max_bad_updates",
 )
 _POSITIVE_FLOATS = ("delta_scale", "dt", "kappa", "x_max", "v_max", "u_max", "transition_lr", "policy_lr", "nll_eps")
-_NON_NEGATIVE_FLOATS = ("process_noise", "obs_noise", "grad_clip")
+_NON_NEGATIVE_FLOATS = ("process_noise", "obs_noise", "grad_clip", "velocity_gain")
 _BOOLS = ("imagine_sample_transition", "imagine_sample_policy", "data_parallel")
 
 

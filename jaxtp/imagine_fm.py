@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxtp.config import TrainConfig
-from jaxtp.losses import policy_loss
+from jaxtp.losses import policy_loss, target_gain
 from jaxtp.models import transition_fm
 from jaxtp.models.gru_fm import gru_step, head, leaky, linear
 from jaxtp.models.policy import LOG_STD_MAX, LOG_STD_MIN
@@ -100,7 +100,7 @@ def imagined_loss(policy_params, transition_params, cfg: TrainConfig, win, k_fir
         x_hat = x_hat + jnp.exp(0.5 * logvar) * jax.random.normal(k_first, x_hat.shape, x_hat.dtype)
     keys = jax.random.split(k_steps, r)
     x_seq = imagine(policy_params, transition_params, cfg, fm(h), fm(x_hat), fm(target[w : w + r]), keys)
-    return policy_loss(fm(x_seq), target[w + 1 : w + r + 1])
+    return policy_loss(fm(x_seq), target[w + 1 : w + r + 1], target_gain(cfg.velocity_gain))
 
 
 def warm_up(transition_params, cfg: TrainConfig, win) -> tuple[Array, Array, Array]:

@@ -170,6 +170,17 @@ def test_imagined_loss_feature_major_equals_the_batch_major_one(params, episodes
     _leaves_rel(g16, g_ref, BF16_REL)
 
 
+def test_imagined_loss_with_a_velocity_gain_is_the_same_on_both_paths(params, episodes):
+    tparams, pparams = params
+    key = jax.random.PRNGKey(8)
+    cfg = dataclasses.replace(CFG, velocity_gain=0.1)
+    l_ref, _ = _imagined(cfg, fm_path=False)(pparams, tparams, episodes, key)
+    l32, _ = _imagined(cfg, fm_path=True)(pparams, tparams, episodes, key)
+    l0, _ = _imagined(CFG, fm_path=False)(pparams, tparams, episodes, key)
+    np.testing.assert_allclose(l32, l_ref, rtol=1e-5)
+    assert float(l_ref) > float(l0)  # the same draws, plus a weighted velocity error
+
+
 def test_transition_loss_bf16_path_is_close_to_float32(params, episodes):
     tparams, _ = params
     cfg16 = dataclasses.replace(CFG, matmul_dtype="bfloat16")

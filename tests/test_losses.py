@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxtp.losses import POSITION_GAIN, gaussian_nll, policy_loss
+from jaxtp.losses import POSITION_GAIN, gaussian_nll, policy_loss, target_gain
 
 
 def test_gaussian_nll_hand_value():
@@ -94,3 +94,11 @@ def test_policy_loss_other_gains(gain):
     tgt = np.zeros((1, 4), np.float32)
     expected = float(np.sum(np.asarray(gain) * x[0] ** 2))
     np.testing.assert_allclose(float(policy_loss(x, tgt, gain)), expected, rtol=1e-6)
+
+
+def test_policy_loss_with_a_velocity_gain_adds_the_weighted_velocity_error():
+    x = np.array([[[0.1, 0.2, 0.5, -0.3]], [[0.0, 0.0, 1.0, 2.0]]], np.float32)  # [2, 1, 4]
+    tgt = np.array([[[0.0, 0.0, 0.0, 0.0]], [[0.0, 0.0, 0.0, 1.0]]], np.float32)
+    # positions: 0.05 and 0; velocities: 0.34 and 2.0, weighted by 0.1 -> (0.084 + 0.2) / 2
+    np.testing.assert_allclose(float(policy_loss(x, tgt, target_gain(0.1))), 0.142, rtol=1e-6)
+    assert target_gain() == POSITION_GAIN

@@ -232,7 +232,7 @@ def test_report_md_shows_figures_claims_config_and_wall_times(reproduced, result
     text = (out / "report.md").read_text()
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     adaptation = {f"figures/adaptation_{n}.png" for n in ("curves", "gamma", "trajectories", "map_error")}
-    extra = {"figures/reaching.gif", "figures/rl_baselines.png"}
+    extra = {"figures/reaching.gif", "figures/rl_baselines.png", "figures/rotation_analysis.png"}
     assert set(images) == {f"figures/{n}.png" for n in FIGURES} | extra | adaptation
     assert all((out / p).is_file() for p in images)
     for i, c in enumerate(results["claims"], 1):
@@ -251,9 +251,25 @@ def test_report_md_shows_figures_claims_config_and_wall_times(reproduced, result
         "## Configuration",
         "### Where we differ and why",
         "## Beyond the paper: online adaptation",
+        "## Why the learned models are less robust to rotation",
     ):
         assert heading in text
     assert f"| iterations ⚠ | {ITERATIONS} | {ITERATIONS} | 150 |" in text
+
+
+@pytest.mark.slow
+def test_rotation_section_analyses_every_seed_of_both_runs(reproduced, results):
+    out = reproduced[0]
+    rot = results["rotation_analysis"]
+    assert rot["labels"] == ["trained on stationary targets", "trained on moving targets"]
+    for run, regime in zip(rot["runs"], ("stationary", "moving")):
+        assert run["seeds"] == list(range(N_SEEDS)) and len(run["per_seed"]) == N_SEEDS
+        # J(0) of the analysis is the report's J of that model on stationary targets, seed by seed.
+        per_seed = results["policy"][f"trained_on_{regime}"]["final"]["stationary"]["J"]["per_seed"]
+        np.testing.assert_allclose([s["J0"] for s in run["per_seed"]], per_seed, rtol=1e-5)
+        assert run["lqr"]["margin_targets"] == pytest.approx([-61.25, 61.25], abs=0.5)
+    rows = _read_csv(out / "data" / "rotation_analysis.csv")
+    assert len(rows) == 2 * N_SEEDS + 1 and rows[-1]["model"] == "LQR"
 
 
 @pytest.mark.slow

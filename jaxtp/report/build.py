@@ -294,6 +294,13 @@ def build_report(
             f.write("\n" + "\n".join(lines) + "\n")
         results["adaptation"] = numbers
         results["wall_times_s"]["report: adaptation"] = time.time() - t_ad
+    from jaxtp.report import rotation_section
+
+    t_rot = time.time()
+    lines, results["rotation_analysis"] = rotation_section.write_section(out, views)
+    with open(out / "report.md", "a", encoding="utf-8") as f:
+        f.write("\n" + "\n".join(lines) + "\n")
+    results["wall_times_s"]["report: rotation analysis"] = time.time() - t_rot
     rl = _rl_section(out, data, Path(rl_dir), rl_notes) if rl_dir is not None else None
     if rl is not None:
         with open(out / "report.md", "a") as f:
