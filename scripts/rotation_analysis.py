@@ -17,7 +17,10 @@ action at γ = 0, ±30, ±60, and J(γ) on ``--gammas`` (stationary targets) wit
 at which J first reaches 2·J(0). ``--json`` prints one object ``{"gammas", "runs": [{"label",
 "run", "iteration", "seeds", "per_seed": [...], "lqr": {...}}]}``; ``--out DIR`` writes
 ``rotation.json``, ``rotation.csv`` (one row per seed), ``rotation.md`` (the table) and
-``rotation.png``.
+``rotation.png``. ``--iteration N`` analyses the checkpoint of iteration N (one kept by
+``train.py --keep``/``--checkpoint-every``, or a reproduction's snapshot) instead of the newest:
+given once it applies to every run, given once per ``--run`` to each in turn (the same run may
+be named twice, e.g. early and final).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from jaxtp.cli import eval as eval_cli
 from jaxtp.cli.common import ArgumentParser, add_debug_flag, json_text, print_json, run_main
-from jaxtp.validation import ConfigError, check_existing_dir
+from jaxtp.validation import ConfigError, check_existing_dir, check_int_range
 
 DEFAULT_GAMMAS = ",".join(str(g) for g in range(-90, 91, 5))
 
@@ -40,6 +43,14 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--run", action="append", required=True, metavar="DIR", help="a training run (repeatable)")
     p.add_argument(
         "--label", action="append", default=[], metavar="NAME", help="a name per --run (default: its folder)"
+    )
+    p.add_argument(
+        "--iteration",
+        type=int,
+        action="append",
+        default=[],
+        metavar="N",
+        help="analyse the checkpoint of iteration N (once for every run, or once per --run; default: the newest)",
     )
     p.add_argument("--gammas", default=DEFAULT_GAMMAS, metavar="LIST", help="rotations of J(γ), degrees, with 0")
     p.add_argument("--out", metavar="DIR", help="write rotation.json, rotation.csv, rotation.md and rotation.png")
@@ -57,6 +68,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not label.strip() or "\n" in label or "|" in label:
             raise ConfigError(f"--label must be a non-empty name on one line without '|', got {label!r}")
     labels = args.label or [r.name for r in runs]
+    for it in args.iteration:
+        check_int_range("--iteration", it, 0)
+    if len(args.iteration) not in (0, 1, len(runs)):
+        raise ConfigError(
+            f"give --iteration once, once per --run or not at all, got {len(args.iteration)} for {len(runs)} runs"
+        )
+    iterations = args.iteration * len(runs) if len(args.iteration) == 1 else (args.iteration or [None] * len(runs))
     gammas = eval_cli.parse_gammas(args.gammas, "--gammas")
     if 0.0 not in gammas.tolist() or len(set(gammas.tolist())) != len(gammas):
         raise ConfigError(f"--gammas must be distinct and include 0, got {args.gammas!r}")
@@ -69,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from jaxtp.report import rotation_analysis as ra
     from jaxtp.report import rotation_figure as rf
 
-    results = [ra.analyze_run(r, gammas.tolist()) for r in runs]
+    results = [ra.analyze_run(r, gammas.tolist(), it) for r, it in zip(runs, iterations)]
     payload = {"gammas": results[0]["gammas"], "runs": [{"label": lb, **r} for lb, r in zip(labels, results)]}
     if out is not None:
         (out / "rotation.json").write_text(json_text(payload, indent=1) + "\n")

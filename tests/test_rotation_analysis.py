@@ -107,6 +107,9 @@ def test_out_writes_the_table_the_csv_and_the_figure(result):
         (["--label", "a", "--label", "b"], "one --label per --run"),
         (["--gammas", "0,0,30"], "distinct"),
         (["--label", " "], "--label must be"),
+        (["--iteration", "7"], "no checkpoint of iteration 7 (kept: [0])"),
+        (["--iteration", "-1"], "--iteration"),
+        (["--iteration", "0", "--iteration", "0"], "once per --run"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(script, run_dir, capsys, argv, shown):
@@ -115,3 +118,29 @@ def test_bad_input_exits_2_with_one_line(script, run_dir, capsys, argv, shown):
 
 def test_a_missing_run_exits_2(script, tmp_path, capsys):
     assert_exits_2_with_one_line(script.main, ["--run", str(tmp_path / "nope")], capsys, "nope")
+
+
+def test_iteration_picks_that_checkpoint_and_a_one_seed_run_gets_a_seed_axis(tmp_path):
+    from jaxtp.report import rotation_analysis as ra
+
+    old, new = (init_train_state(CFG, jax.random.PRNGKey(k)) for k in (3, 4))
+    save_config(tmp_path, CFG, 1)
+    for it, state in ((1, old), (2, new)):
+        ckpt.save(tmp_path / "checkpoints", it, state, [], info={"config": CFG.to_dict(), "seeds": 1})
+    env, ctrl = CFG.env_params(), ev.policy_controller(CFG, deterministic=True)
+    for it, state in ((1, old), (None, new)):
+        r = ra.analyze_run(tmp_path, [0.0, 30.0], iteration=it)
+        assert r["iteration"] == (it or 2) and r["seeds"] == [CFG.seed]
+        J0 = ev.evaluate(ev.evaluation_key(state), ctrl, state.policy_params, env, False).J
+        np.testing.assert_allclose(r["per_seed"][0]["J0"], float(J0), rtol=1e-5)
+
+
+def test_one_iteration_per_run_analyses_each_in_turn(script, tmp_path, capsys):
+    save_config(tmp_path, CFG, 1)
+    for it, k in ((1, 3), (2, 4)):
+        state = init_train_state(CFG, jax.random.PRNGKey(k))
+        ckpt.save(tmp_path / "checkpoints", it, state, [], info={"config": CFG.to_dict(), "seeds": 1})
+    argv = ["--run", str(tmp_path), "--iteration", "2", "--run", str(tmp_path), "--iteration", "1"]
+    assert script.main(argv + ["--gammas", "0,45", "--json"]) == 0
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    assert [r["iteration"] for r in runs] == [2, 1] and [r["label"] for r in runs] == [tmp_path.name] * 2

@@ -29,7 +29,10 @@ from jaxtp import stability as st
 from jaxtp.baselines.lqr import LQRController
 from jaxtp.controller import Controller
 from jaxtp.envs import plane
+from jaxtp.run import checkpoint as ckpt
 from jaxtp.run.reader import load_run
+from jaxtp.train import initial_state
+from jaxtp.validation import ConfigError
 
 SATURATION_GAMMAS = (-60.0, -30.0, 0.0, 30.0, 60.0)
 DEFAULT_GAMMAS = tuple(float(g) for g in range(-90, 91, 5))
@@ -126,14 +129,36 @@ def check_gammas(gammas) -> np.ndarray:
     return g
 
 
-def analyze_run(run_dir, gammas=DEFAULT_GAMMAS) -> dict:
-    """``{"run", "iteration", "seeds", "gammas", "per_seed": [figures per seed], "lqr": figures}``
-    for the newest valid state of every seed of a saved run (each with its own evaluation
-    noise); the LQR plays the first seed's episodes."""
-    g = check_gammas(gammas)
+def load_state(run_dir, iteration: int | None = None):
+    """``(config, seeds, state with a leading seed axis, iteration)`` of a saved run (the iteration
+    its checkpoint's manifest names): its newest valid state,
+    or the checkpoint (or ``snapshots/`` entry) of ``iteration``; ``ConfigError`` naming the
+    iterations kept when there is none of that iteration."""
     saved = load_run(Path(run_dir))
-    cfg, S = saved.config, saved.seeds
-    state = saved.state if S > 1 else jax.tree.map(lambda a: np.asarray(a)[None], saved.state)
+    cfg, S, state = saved.config, saved.seeds, saved.state
+    if iteration is None:
+        iteration = int(ckpt.verify(saved.checkpoint)["iteration"])
+    else:
+        template = initial_state(cfg, S if S > 1 else 0)
+        found = {}
+        for folder in (Path(run_dir) / "checkpoints", Path(run_dir) / "snapshots"):
+            for path in ckpt.list_checkpoints(folder):
+                try:
+                    found[int(ckpt.verify(path)["iteration"])] = path
+                except ckpt.CheckpointError:
+                    continue
+        if iteration not in found:
+            raise ConfigError(f"{run_dir} keeps no checkpoint of iteration {iteration} (kept: {sorted(found)})")
+        state, _ = ckpt.restore(found[iteration], template)
+    return cfg, S, (state if S > 1 else jax.tree.map(lambda a: np.asarray(a)[None], state)), iteration
+
+
+def analyze_run(run_dir, gammas=DEFAULT_GAMMAS, iteration: int | None = None) -> dict:
+    """``{"run", "iteration", "seeds", "gammas", "per_seed": [figures per seed], "lqr": figures}``
+    for every seed of a saved run (``load_state``; each seed with its own evaluation noise); the
+    LQR plays the first seed's episodes."""
+    g = check_gammas(gammas)
+    cfg, S, state, iteration = load_state(run_dir, iteration)
     env = cfg.env_params()
     keys = jax.vmap(ev.evaluation_key_of_root)(state.key)  # [S, 2]
     ctrl = ev.policy_controller(cfg, deterministic=True)
@@ -144,7 +169,7 @@ def analyze_run(run_dir, gammas=DEFAULT_GAMMAS) -> dict:
     lqr = jax.device_get(controller_figures(keys[0], LQRController(cfg.u_max), LQRController.params(cfg.kappa), env, g))
     return {
         "run": str(run_dir),
-        "iteration": int(np.asarray(state.iteration)[0]),
+        "iteration": iteration,
         "seeds": [cfg.seed + i for i in range(S)],
         "gammas": g.tolist(),
         "per_seed": per_seed,
