@@ -59,7 +59,8 @@ def main(paper_csv: str, quick_csv: str, out_dir: str) -> None:
     for s, m in paper.items():
         it, J = m["iteration"], m["J_stationary"]
         print(f"paper seed {s}: {len(it)} iterations, {m['wall_s'][-1] if 'wall_s' in m else float('nan'):.0f} s")
-        print("| iteration | J stationary | J moving | LQR (stat.) | one-step MSE | AR MSE |\n|---|---|---|---|---|---|")
+        print("| iteration | J stationary | J moving | LQR (stat.) | one-step MSE | AR MSE |")
+        print("|---|---|---|---|---|---|")
         for k in range(4, len(it), 5):
             print(
                 f"| {int(it[k])} | {J[k]:.3f} | {m['J_moving'][k]:.3f} | {m['lqr_J_stationary'][k]:.3f} "
