@@ -36,6 +36,31 @@ def _sentences(results: list[dict], labels: list[str]) -> list[str]:
     return lines
 
 
+def _reading(results: list[dict], velocity_gains: list[float]) -> str:
+    """What the numbers say, decided from them: whether the models' margins are below the LQR's
+    and whether that comes with a higher position gain and a lower damping ratio k_v/k_x."""
+    lqr = results[0]["lqr"]
+    seeds = [s for r in results for s in r["per_seed"]]
+    margin = min(-lqr["margin_targets"][0], lqr["margin_targets"][1])
+    smaller = sum(min(-s["margin_targets"][0], s["margin_targets"][1]) < margin for s in seeds)
+    ratio_lqr = lqr["k_v_targets"] / lqr["k_x_targets"]
+    underdamped = sum(
+        s["k_x_targets"] > lqr["k_x_targets"] and s["k_v_targets"] / s["k_x_targets"] < ratio_lqr for s in seeds
+    )
+    text = (
+        f"{smaller} of the {len(seeds)} learned models lose stability (linearized) at a smaller rotation than the "
+        f"LQR's ±{margin:.0f}° on some side; {underdamped} have a higher position gain and a lower damping ratio "
+        f"k_v/k_x than the LQR's {ratio_lqr:.2f}. The right panel compares each model's margin with the rotation at "
+        "which its J doubles. "
+    )
+    return text + (
+        "The paper's imagined objective is the squared distance over r steps weighed by the target gain x_g "
+        f"(here (1, 1, g, g) with g = {', '.join(f'{g:g}' for g in velocity_gains)}; the appendix's g = 0) and has "
+        "no control cost, while the LQR's Q and R weigh velocity and control by 0.1. "
+        "Experiments with the horizon, sampling in imagination and a velocity weight in x_g: `docs/rotation/README.md`."
+    )
+
+
 def write_section(out: Path, views: dict[str, RunView], gammas=ra.DEFAULT_GAMMAS) -> tuple[list[str], dict]:
     """Analyse both runs; write the figure and CSV under ``out``; return ``(markdown lines,
     numbers for results.json)``."""
@@ -57,12 +82,7 @@ def write_section(out: Path, views: dict[str, RunView], gammas=ra.DEFAULT_GAMMAS
         "",
         *_sentences(results, labels),
         "",
-        "J rises steeply where the linearized loop loses stability, for the LQR and the learned models alike "
-        "(right panel): the learned policies are high-gain in position and not in velocity, so the delayed, "
-        "rotated loop oscillates at smaller rotations. The paper's imagined objective weighs only the squared "
-        "position error (target gain x_g = (1, 1, 0, 0)) and has no control cost, while the LQR's Q and R weigh "
-        "velocity and control by 0.1. Experiments on this (horizon, sampling in imagination, a velocity weight "
-        "in x_g): `docs/rotation/README.md`.",
+        _reading(results, sorted({v.config.velocity_gain for v in views.values()})),
         "",
         f"![rotation analysis]({FIGURE})",
         "",
