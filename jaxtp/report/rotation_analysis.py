@@ -30,6 +30,7 @@ from jaxtp.baselines.lqr import LQRController
 from jaxtp.controller import Controller
 from jaxtp.envs import plane
 from jaxtp.run import checkpoint as ckpt
+from jaxtp.run.files import load_config
 from jaxtp.run.reader import load_run
 from jaxtp.train import initial_state
 from jaxtp.validation import ConfigError
@@ -74,17 +75,18 @@ def controller_figures(key, controller: Controller, params: Any, env_params: pla
     targets = obs_t  # a stationary target vector is [p, 0]
     gains_t = jax.vmap(lambda o, g: st.controller_gain(controller, params, o, g))(obs_t, targets)  # [8, 2, 4]
     mean_gain = gains_t.mean(0)
-    traj = ev.evaluate(key, controller, params, env0, False).traj  # leaves [8, T(+1), ...]
+    # One vmapped set of stationary episodes: gamma = 0 (the trajectories), the saturation
+    # rotations and the sweep, all with the same key (so the same noise as ev.gamma_sweep).
+    n_sat = len(SATURATION_GAMMAS)
+    rotations = jnp.concatenate([jnp.zeros((1,)), jnp.asarray(SATURATION_GAMMAS), jnp.asarray(gammas_deg, jnp.float32)])
+    runs = jax.vmap(lambda g: ev.evaluate(key, controller, params, env0.replace(rotation_deg=g), False))(rotations)
+    traj = jax.tree.map(lambda a: a[0], runs.traj)  # leaves [8, T(+1), ...] at gamma = 0
     obs, tgt = traj.obs[:, :-1], traj.target[:, :-1]  # [8, T, 4]
     gains_tr = jax.vmap(jax.vmap(lambda o, g: st.controller_gain(controller, params, o, g)))(obs, tgt)
     flat = gains_tr.reshape(-1, 2, 4)
     margins_tr = jax.vmap(lambda g: st.stability_margin(g, env0, TRAJECTORY_STEP_DEG))(flat)  # [8T, 2]
-
-    def saturation(gamma):
-        acts = ev.evaluate(key, controller, params, env0.replace(rotation_deg=gamma), False).traj.action
-        return st.saturation_fraction(acts, env0.u_max).mean()
-
-    sweep = ev.gamma_sweep(key, controller, params, env0, gammas_deg)["stationary"].mean(-1)  # [G]
+    saturation = st.saturation_fraction(runs.traj.action[1 : 1 + n_sat], env0.u_max).mean(-1)  # [n_sat]
+    sweep = runs.J[1 + n_sat :]  # [G] mean over the 8 targets
     return {
         "gain_targets": st.gain_summary(gains_t),  # each [8]
         "gain_trajectory": st.gain_summary(flat),  # each [8T]
@@ -94,7 +96,7 @@ def controller_figures(key, controller: Controller, params: Any, env_params: pla
         "action_at_targets": jnp.linalg.norm(
             jax.vmap(lambda o: controller.act(params, controller.init_carry(params), o, o, key)[0])(obs_t), axis=-1
         ).mean(),
-        "saturation": jax.vmap(saturation)(jnp.asarray(SATURATION_GAMMAS)),  # [len(SATURATION_GAMMAS)]
+        "saturation": saturation,  # [len(SATURATION_GAMMAS)]
         "J_gamma": sweep,
     }
 
@@ -134,12 +136,12 @@ def load_state(run_dir, iteration: int | None = None):
     its checkpoint's manifest names): its newest valid state,
     or the checkpoint (or ``snapshots/`` entry) of ``iteration``; ``ConfigError`` naming the
     iterations kept when there is none of that iteration."""
-    saved = load_run(Path(run_dir))
-    cfg, S, state = saved.config, saved.seeds, saved.state
     if iteration is None:
+        saved = load_run(Path(run_dir))
+        cfg, S, state = saved.config, saved.seeds, saved.state
         iteration = int(ckpt.verify(saved.checkpoint)["iteration"])
     else:
-        template = initial_state(cfg, S if S > 1 else 0)
+        cfg, S = load_config(Path(run_dir))
         found = {}
         for folder in (Path(run_dir) / "checkpoints", Path(run_dir) / "snapshots"):
             for path in ckpt.list_checkpoints(folder):
@@ -149,7 +151,7 @@ def load_state(run_dir, iteration: int | None = None):
                     continue
         if iteration not in found:
             raise ConfigError(f"{run_dir} keeps no checkpoint of iteration {iteration} (kept: {sorted(found)})")
-        state, _ = ckpt.restore(found[iteration], template)
+        state, _ = ckpt.restore(found[iteration], initial_state(cfg, S if S > 1 else 0))
     return cfg, S, (state if S > 1 else jax.tree.map(lambda a: np.asarray(a)[None], state)), iteration
 
 
