@@ -11,7 +11,7 @@ export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.jax_cache
 
 FUZZ_EXAMPLES ?= 200
 
-.PHONY: setup lint format test test-fast fuzz reproduce bench bench-smoke clean
+.PHONY: setup lint format test test-fast fuzz reproduce bench bench-rl bench-smoke clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -51,6 +51,9 @@ reproduce: $(STAMP)
 ## Benchmarks (never part of make test).
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
+
+bench-rl: $(STAMP)
+	$(PY) benchmarks/sac_sampler.py
 
 bench-smoke: $(STAMP)
 	$(PY) benchmarks/run.py --smoke --out /tmp/jaxtp-bench-smoke.json

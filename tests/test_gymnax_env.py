@@ -52,6 +52,12 @@ def test_step_env_is_plane_step_with_the_same_key():
     chex.assert_trees_all_equal(nxt, p_nxt)
     assert float(reward) == pytest.approx(-params.env.dt * float(dist), rel=1e-6)
     assert not bool(done)
+    # reward_scale multiplies the reward only: same observation and next state
+    scaled = params.replace(reward_scale=100.0)
+    s_obs, s_nxt, s_reward, _, _ = env.step_env(k, state, u, scaled)
+    np.testing.assert_array_equal(s_obs, obs)
+    chex.assert_trees_all_equal(s_nxt, nxt)
+    assert float(s_reward) == pytest.approx(-100.0 * params.env.dt * float(dist), rel=1e-6)
 
 
 def _scan_episode(env, params, key, actions):

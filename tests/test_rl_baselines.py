@@ -5,7 +5,9 @@ scripts/baselines_rl.py refuses bad input with one line."""
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +18,7 @@ pytest.importorskip("rejax")
 import rejax
 from conftest import assert_exits_2_with_one_line, load_script
 
-from jaxtp.baselines import rl_policy, rl_train
+from jaxtp.baselines import rl_policy, rl_sac, rl_train
 from jaxtp.config import preset
 from jaxtp.evaluate import (
     evaluate_both,
@@ -25,7 +27,8 @@ from jaxtp.evaluate import (
 from jaxtp.train import initial_state
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = dict(num_envs=4, fill_buffer=64, batch_size=32, num_epochs=1)  # cheap to build, not to learn
+SMALL: dict[str, Any] = dict(num_envs=4, fill_buffer=64, batch_size=32, num_epochs=1)  # cheap to build, not to learn
+PPO_SMALL: dict[str, Any] = dict(num_envs=4, num_steps=8, num_minibatches=2)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,9 +56,7 @@ def _quiet_actor(name, ts):
 
 @pytest.mark.parametrize("name", ["sac", "ppo"])
 def test_controller_acts_like_rejax_policy_without_noise(name):
-    algo = rl_train.make_algo(
-        name, 1024, **(SMALL if name == "sac" else dict(num_envs=4, num_steps=8, num_minibatches=2))
-    )
+    algo = rl_train.make_algo(name, 1024, **(SMALL if name == "sac" else PPO_SMALL))
     ts = algo.init_state(jax.random.PRNGKey(0))
     # observation statistics away from (0, 1), so a missing normalization would show
     ts = ts.replace(
@@ -77,6 +78,40 @@ def test_eval_key_is_the_paper_agents_evaluation_key():
     assert not np.array_equal(rl_train.eval_key(5), rl_train.eval_key(6))
 
 
+def test_task_config_is_the_published_one_with_the_task_overrides():
+    assert rl_train.config_of("sac", "published") == rl_train.CONFIGS["sac"]
+    task = rl_train.config_of("sac")
+    overridden = rl_train.TASK_OVERRIDES["sac"]
+    assert {k: v for k, v in task.items() if k not in overridden} == {
+        k: v for k, v in rl_train.CONFIGS["sac"].items() if k not in overridden
+    }
+    assert task["gamma"] == 0.99 and task["reward_scale"] == 100.0 and task["num_epochs"] == 8
+    assert rl_train.config_of("ppo") == rl_train.CONFIGS["ppo"]
+    assert rl_train.config_of("sac", gamma=0.9)["gamma"] == 0.9  # overrides come last
+    algo = rl_train.make_algo("sac", 300_000)
+    assert isinstance(algo, rl_sac.SAC) and algo.gamma == pytest.approx(0.99) and algo.num_epochs == 8
+    assert float(algo.env_params.reward_scale) == 100.0
+    assert float(rl_train.make_algo("sac", 300_000, config="published").env_params.reward_scale) == 1.0
+    with pytest.raises(ValueError, match="unknown sac setting 'nosuch'"):
+        rl_train.config_of("sac", nosuch=1)
+    with pytest.raises(ValueError, match="unknown config 'tuned'"):
+        rl_train.config_of("sac", "tuned")
+
+
+def test_uniform_replay_buffer_samples_only_filled_entries():
+    algo = rl_train.make_algo("sac", 1024, **SMALL)
+    buf = algo.init_state(jax.random.PRNGKey(0)).replay_buffer
+    assert isinstance(buf, rl_sac.UniformReplayBuffer)
+    # 5 transitions whose reward is their index, in a buffer of 1024 entries
+    batch = jax.tree.map(lambda a: jnp.zeros((5, *a.shape[1:]), a.dtype), buf.data)
+    buf = buf.extend(batch._replace(reward=jnp.arange(5.0)))
+    drawn = buf.sample(4000, jax.random.PRNGKey(1)).reward
+    chex.assert_shape(drawn, (4000,))
+    counts = np.bincount(np.asarray(drawn, np.int64), minlength=5)
+    assert counts.size == 5 and np.all(counts > 700)  # uniform over the 5 filled ones (800 expected)
+    chex.assert_shape(buf.sample(16, jax.random.PRNGKey(2)).obs, (16, 8))
+
+
 def test_make_algo_configures_rejax_and_checks_input():
     algo = rl_train.make_algo("ppo", 300_000)
     assert isinstance(algo, rejax.PPO) and algo.gamma == pytest.approx(0.95) and algo.normalize_observations
@@ -90,20 +125,14 @@ def test_make_algo_configures_rejax_and_checks_input():
         rl_train.train("sac", 100, 1, variants=("mixed",))
 
 
-# A small SAC (UTD 1, batch 256) that learns within a couple of minutes on 2 cores.
-SAC_TEST = dict(num_envs=16, fill_buffer=1024, batch_size=256, num_epochs=16, buffer_size=32_768)
-SAC_TEST_STEPS = 24_576
+# SAC with the task config (rl_train.TASK_OVERRIDES) at half the paper's experience: measured
+# (docs/rl-baselines/sac-300k) J ~ 1.0-1.6 from 110 k steps on, against 3.9 for random actions.
+SAC_TEST_STEPS = 150_000
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="measured: rejax SAC (this config and the published Brax-reacher one) "
-    "does not beat the random policy at these budgets (last third 4.53 vs random 3.92; "
-    "docs/rl-baselines/sac-41k); PPO learns (0.31 at 3 M steps)",
-)
 def test_small_sac_beats_the_random_policy():
-    res = rl_train.train("sac", SAC_TEST_STEPS, 2, variants=("stationary",), **SAC_TEST)
+    res = rl_train.train("sac", SAC_TEST_STEPS, 2, variants=("stationary",), points=10)
     assert res["curve_J_stationary"].shape == (1, 2, res["curve_step"].size)
     np.testing.assert_array_equal(res["J_stationary"], res["curve_J_stationary"][0, :, -1])
     random_J = np.mean(
@@ -115,8 +144,8 @@ def test_small_sac_beats_the_random_policy():
         ]
     )
     late = res["curve_J_stationary"][0, :, -(res["curve_step"].size // 3) :].mean()
-    # learning threshold (ours): the last third of the curve, both seeds, at most 0.8 x random
-    assert late < 0.8 * random_J, (late, random_J, res["curve_J_stationary"].round(2))
+    # learning threshold (ours): the last third of the curve, both seeds, at most 0.5 x random
+    assert late < 0.5 * random_J, (late, random_J, res["curve_J_stationary"].round(2))
 
 
 @pytest.fixture(scope="module")
@@ -131,6 +160,9 @@ def rl_main():
         (["--algo", "sac", "--steps", "0"], "--steps must be positive, got 0"),
         (["--algo", "ppo", "--steps", "10", "--seeds", "0"], "--seeds must be positive, got 0"),
         (["--algo", "ppo"], "--steps"),
+        (["--algo", "sac", "--steps", "10", "--config", "x"], "--config must be one of task, published, got 'x'"),
+        (["--algo", "sac", "--steps", "10", "--set", "gamma"], "--set must be KEY=VALUE, got 'gamma'"),
+        (["--algo", "sac", "--steps", "10", "--set", "nosuch=1"], "unknown sac setting 'nosuch'"),
     ],
 )
 def test_bad_input_exits_2(rl_main, capsys, argv, shown):
@@ -163,7 +195,22 @@ def test_script_prints_exactly_the_promised_json_and_writes_the_curve(tmp_path, 
 
     script = load_script(ROOT / "scripts" / "baselines_rl.py")
     with pytest.raises(SystemExit) as exc:
-        run_main(script.main, ["--algo", "ppo", "--steps", "4096", "--seeds", "2", "--out", str(tmp_path), "--json"])
+        run_main(
+            script.main,
+            [
+                "--algo",
+                "ppo",
+                "--steps",
+                "4096",
+                "--seeds",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--json",
+                "--set",
+                "gamma=0.9",
+            ],
+        )
     assert exc.value.code == 0
     out = json.loads(capsys.readouterr().out)
     assert list(out) == ["algo", "steps", "seeds", "J_stationary", "J_moving", "wall_s"]
@@ -175,3 +222,9 @@ def test_script_prints_exactly_the_promised_json_and_writes_the_curve(tmp_path, 
     last = [r.split(",") for r in rows[1:] if r.split(",")[3] == str(out["steps"])]
     st = [float(r[4]) for r in last if r[1] == "stationary"]
     assert st == pytest.approx(out["J_stationary"])
+    # config.json: the full config used, the --set override included
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["name"] == "task" and config["gamma"] == 0.9
+    assert {k: v for k, v in config.items() if k not in ("name", "gamma")} == {
+        k: v for k, v in rl_train.CONFIGS["ppo"].items() if k != "gamma"
+    }

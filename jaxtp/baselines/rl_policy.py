@@ -58,9 +58,10 @@ def controller(algo) -> RejaxController:
     """The controller of a rejax ``SAC`` or ``PPO`` instance (its actor, made hashable)."""
     low, high = (float(jnp.min(v)) for v in (algo.action_space.low, algo.action_space.high))
     actor = algo.actor.clone(action_range=(low, high))
-    squashed = type(algo).__name__ == "SAC"
-    if type(algo).__name__ not in ("SAC", "PPO"):
+    kinds = {c.__name__ for c in type(algo).__mro__} & {"SAC", "PPO"}  # subclasses count (rl_sac.SAC)
+    if not kinds:
         raise ValueError(f"rejax algorithm must be SAC or PPO, got {type(algo).__name__}")
+    squashed = "SAC" in kinds
     return RejaxController(actor=actor, squashed=squashed, low=low, high=high)
 
 

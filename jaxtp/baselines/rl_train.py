@@ -8,13 +8,23 @@ task (``evaluate_both``, stationary and moving) with seed ``s``'s evaluation key
 agent (``jaxtp.evaluate.evaluation_key``), so each seed sees exactly the episodes and noise that
 the paper's agent and the LQR of seed ``s`` see.
 
-Hyperparameters: rejax's published, tuned configs for Brax ``reacher`` (the closest reaching
-task; ``configs/brax/reacher.yaml`` in the rejax repository), used unchanged.
+Hyperparameters (``config_of``): ``"published"`` is rejax's published, tuned config for Brax
+``reacher`` (the closest reaching task; ``configs/brax/reacher.yaml`` in the rejax repository),
+unchanged. ``"task"`` (the default) is that config with ``TASK_OVERRIDES``, ours: for SAC a
+discount of 0.99 (horizon 100 steps = 2 s, against 20 steps = 0.4 s at 0.95, while a control
+reaches the position three steps later and the LQR settles in ~1 s), rewards scaled by 100
+(per-step rewards are ``dt * distance`` ~ 0.01, drowned by the entropy bonus otherwise), and 8
+gradient steps of 256 transitions per 32 environment steps (update-to-data ratio 1/4, so 3 M
+steps fit in about an hour here). Measured (docs/rl-baselines): with the published config SAC
+does not beat the random policy at 300 k steps. PPO learns with the published config, so its
+"task" config is that.
+SAC is ``jaxtp.baselines.rl_sac.SAC``: rejax's SAC with a uniform (with-replacement) sampler.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -24,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 import rejax
 
+from jaxtp.baselines import rl_sac
 from jaxtp.baselines.rl_policy import controller, controller_params
 from jaxtp.config import preset
 from jaxtp.envs.gymnax_env import PlaneGymnax, PlaneGymnaxParams
@@ -63,7 +74,27 @@ CONFIGS = {
     ),
 }
 
-ALGO_CLASSES: dict[str, type[rejax.SAC] | type[rejax.PPO]] = {"sac": rejax.SAC, "ppo": rejax.PPO}
+TASK_OVERRIDES: dict[str, dict] = {
+    "sac": dict(gamma=0.99, reward_scale=100.0, num_envs=32, num_epochs=8, batch_size=256),
+    "ppo": {},
+}
+CONFIG_NAMES = ("task", "published")
+
+ALGO_CLASSES: dict[str, type[rejax.SAC] | type[rejax.PPO]] = {"sac": rl_sac.SAC, "ppo": rejax.PPO}
+ENV_KEYS = ("reward_scale",)  # overrides that are fields of PlaneGymnaxParams, not of the algorithm
+
+
+def config_of(name: str, config: str = "task", **overrides) -> dict:
+    """The full config of ``name``: ``CONFIGS[name]``, then ``TASK_OVERRIDES[name]`` when ``config``
+    is ``"task"``, then ``overrides`` (rejax fields of the algorithm, or ``ENV_KEYS``)."""
+    check_algo(name)
+    if config not in CONFIG_NAMES:
+        raise ValueError(f"unknown config {config!r}; choose one of {', '.join(CONFIG_NAMES)}")
+    fields = {f.name for f in dataclasses.fields(ALGO_CLASSES[name])} | set(ENV_KEYS)
+    bad = sorted(set(overrides) - fields)
+    if bad:
+        raise ValueError(f"unknown {name} setting {bad[0]!r}; rejax's {name.upper()} has no such field")
+    return {**CONFIGS[name], **(TASK_OVERRIDES[name] if config == "task" else {}), **overrides}
 
 
 def eval_key(seed: int) -> jax.Array:
@@ -71,9 +102,9 @@ def eval_key(seed: int) -> jax.Array:
     return evaluation_key_of_root(jax.random.PRNGKey(seed))
 
 
-def env_params(targets: str) -> PlaneGymnaxParams:
+def env_params(targets: str, reward_scale: float = 1.0) -> PlaneGymnaxParams:
     """The paper's training task (Table 3) with ``targets`` in ``VARIANTS``."""
-    return PlaneGymnaxParams(env=preset("paper", targets=targets).env_params())
+    return PlaneGymnaxParams(env=preset("paper", targets=targets).env_params(), reward_scale=reward_scale)
 
 
 def eval_env_params():
@@ -92,30 +123,44 @@ def check_algo(name: str) -> str:
     return name
 
 
-def make_algo(name: str, steps: int, points: int = CURVE_POINTS, **overrides) -> rejax.SAC | rejax.PPO:
+def make_algo(
+    name: str, steps: int, points: int = CURVE_POINTS, config: str = "task", **overrides
+) -> rejax.SAC | rejax.PPO:
     """A rejax ``SAC``/``PPO`` on ``PlaneGymnax`` (stationary targets) for about ``steps`` steps.
 
-    ``overrides`` replace entries of ``CONFIGS[name]``. Evaluations come every whole number of
+    ``config`` and ``overrides`` as in ``config_of``. Evaluations come every whole number of
     iterations, so the run takes ``ceil(steps / eval_freq) * eval_freq`` steps."""
     check_algo(name)
     if not isinstance(steps, int) or steps <= 0:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
-    config = {**CONFIGS[name], **overrides}
+    cfg = config_of(name, config, **overrides)
+    env_kw = {k: cfg.pop(k) for k in ENV_KEYS if k in cfg}
     if name == "sac":
-        config["buffer_size"] = min(config["buffer_size"], max(steps, config["batch_size"], config["num_envs"]))
-    it = iteration_steps(name, config)
+        cfg["buffer_size"] = min(cfg["buffer_size"], max(steps, cfg["batch_size"], cfg["num_envs"]))
+    it = iteration_steps(name, cfg)
     eval_freq = it * max(1, round(steps / (points * it)))
     return ALGO_CLASSES[name].create(
         env=PlaneGymnax(),
-        env_params=env_params("stationary"),
+        env_params=env_params("stationary", **env_kw),
         total_timesteps=steps,
         eval_freq=eval_freq,
-        **config,
+        **cfg,
     )
 
 
-def train(name: str, steps: int, seeds: int, variants=VARIANTS, **overrides) -> dict:
+def train(
+    name: str,
+    steps: int,
+    seeds: int,
+    variants=VARIANTS,
+    config: str = "task",
+    points: int = CURVE_POINTS,
+    **overrides,
+) -> dict:
     """Train ``seeds`` seeds of ``name`` on each training variant; J along training.
+
+    ``config`` and ``overrides`` as in ``config_of``; the result's ``"config"`` is the full one.
+    ``points``: evaluations along training (besides the one before it).
 
     Returns ``{"algo", "steps" (played), "seeds", "variants", "curve_step" [P],
     "curve_J_stationary" [V, S, P], "curve_J_moving" [V, S, P], "J_stationary" [S],
@@ -126,7 +171,7 @@ def train(name: str, steps: int, seeds: int, variants=VARIANTS, **overrides) -> 
     for v in variants:
         if v not in VARIANTS:
             raise ValueError(f"unknown training targets {v!r}; choose from {', '.join(VARIANTS)}")
-    base = make_algo(name, steps, **overrides)
+    base = make_algo(name, steps, points, config=config, **overrides)
     ctrl, ev_env = controller(base), eval_env_params()
     fractions = jnp.asarray([env_params(v).env.moving_fraction for v in variants], jnp.float32)
 
@@ -160,7 +205,10 @@ def train(name: str, steps: int, seeds: int, variants=VARIANTS, **overrides) -> 
         "curve_J_stationary": np.asarray(curve["J_stationary"]).reshape(shape),
         "curve_J_moving": np.asarray(curve["J_moving"]).reshape(shape),
         "wall_s": wall,
+        "config": {"name": config, **config_of(name, config, **overrides)},
     }
+    if name == "sac":
+        out["config"]["buffer_size"] = getattr(base, "buffer_size")  # as make_algo bounds it by the steps
     for i, v in enumerate(variants):
         out[f"J_{v}"] = out[f"curve_J_{v}"][i, :, -1]
     return out
@@ -200,8 +248,8 @@ def summary(result: dict) -> dict:
 
 
 def save_result(out: Path, result: dict) -> Path:
-    """``out/curve.csv`` (``CURVE_FIELDS``, one row per variant, seed and evaluation) and
-    ``out/result.json`` (``summary``); returns ``out``."""
+    """``out/curve.csv`` (``CURVE_FIELDS``, one row per variant, seed and evaluation),
+    ``out/result.json`` (``summary``) and ``out/config.json`` (the full config); returns ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "curve.csv", "w", newline="") as f:
@@ -209,4 +257,6 @@ def save_result(out: Path, result: dict) -> Path:
         w.writeheader()
         w.writerows(curve_rows(result))
     (out / "result.json").write_text(json.dumps(summary(result), indent=2) + "\n")
+    if "config" in result:
+        (out / "config.json").write_text(json.dumps(result["config"], indent=2, default=str) + "\n")
     return out

@@ -5,7 +5,8 @@ distribution of start states and targets), ``step_env`` is ``plane.step``. What 
 
 * observation ``[8] = [x1, x2, v1, v2, p1, p2, w1, w2]``: the noisy plane observation followed
   by the target vector at the same step (a policy without it could not know where to go);
-* reward ``-dt * |pos - target|`` for the step just taken, so an episode's return is ``-J``;
+* reward ``-dt * |pos - target|`` for the step just taken, so an episode's return is ``-J``
+  (times ``params.reward_scale``, 1 by default);
 * ``done`` after ``episode_steps`` steps, with gymnax's auto-reset in ``Environment.step``.
 
 ``PlaneGymnaxParams`` holds a whole ``plane.EnvParams`` (field ``env``), so every field of the
@@ -29,9 +30,14 @@ from jaxtp.envs.observation import OBS_DIM, observation, observation_bounds
 
 
 class PlaneGymnaxParams(struct.PyTreeNode):
-    """gymnax params: the task's ``plane.EnvParams`` (every field a leaf but ``episode_steps``)."""
+    """gymnax params: the task's ``plane.EnvParams`` (every field a leaf but ``episode_steps``).
+
+    ``reward_scale`` multiplies the reward (default 1: the return is ``-J``). It is a training
+    knob for learners whose hyperparameters assume rewards of order one (SAC's entropy bonus
+    against per-step rewards of ``dt * distance`` ~ 0.01); it does not change the task or J."""
 
     env: plane.EnvParams = plane.EnvParams()
+    reward_scale: float = 1.0
 
     @property
     def max_steps_in_episode(self) -> int:
@@ -82,7 +88,7 @@ class PlaneGymnax(environment.Environment):
     def step_env(self, key: chex.PRNGKey, state: plane.EnvState, action: jax.Array, params: PlaneGymnaxParams):
         """``plane.step`` with the same key; returns ``(obs [8], state, reward [], done [], info)``."""
         obs, nxt, distance = plane.step(key, state, jnp.asarray(action, jnp.float32), params.env)
-        reward = -params.env.dt * distance
+        reward = -params.reward_scale * params.env.dt * distance
         done = nxt.time >= params.env.episode_steps
         return observation(obs, nxt, params.env), nxt, reward, done, {"distance": distance}
 

@@ -234,6 +234,12 @@ def _rl_section(out: Path, data: ReportData, rl_dir: Path, notes) -> dict | None
     )
 
 
+def _append_section(report: Path, lines) -> None:
+    """Append a section's markdown ``lines`` to ``report``, after a blank line."""
+    with open(report, "a", encoding="utf-8") as f:
+        f.write("\n" + "\n".join(lines) + "\n")
+
+
 def build_report(
     out: Path,
     views: dict[str, RunView],
@@ -290,21 +296,18 @@ def build_report(
         t_ad = time.time()
         settings_ad = adaptation if isinstance(adaptation, ad.AdaptationSettings) else ad.AdaptationSettings()
         lines, numbers = adaptation_section.write_section(out, views["stationary"].path, settings_ad)
-        with open(out / "report.md", "a", encoding="utf-8") as f:
-            f.write("\n" + "\n".join(lines) + "\n")
+        _append_section(out / "report.md", lines)
         results["adaptation"] = numbers
         results["wall_times_s"]["report: adaptation"] = time.time() - t_ad
     from jaxtp.report import rotation_section
 
     t_rot = time.time()
     lines, results["rotation_analysis"] = rotation_section.write_section(out, views)
-    with open(out / "report.md", "a", encoding="utf-8") as f:
-        f.write("\n" + "\n".join(lines) + "\n")
+    _append_section(out / "report.md", lines)
     results["wall_times_s"]["report: rotation analysis"] = time.time() - t_rot
     rl = _rl_section(out, data, Path(rl_dir), rl_notes) if rl_dir is not None else None
     if rl is not None:
-        with open(out / "report.md", "a") as f:
-            f.write("\n" + "\n".join(rl["markdown"]))
+        _append_section(out / "report.md", rl["markdown"])
         results["rl_baselines"] = {
             "rl_dir": str(rl_dir),
             "figure": rl["figure"],
