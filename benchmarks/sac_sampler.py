@@ -15,6 +15,7 @@ compiling call; prints JSON ``{"rejax_ms_per_grad_step", "uniform_ms_per_grad_st
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -31,15 +32,9 @@ from jaxtp.baselines import rl_sac, rl_train
 
 def ms_per_grad_step(cls, buffer: int, rows: int, iterations: int, epochs: int, repeats: int) -> float:
     """Median milliseconds per gradient step (all ``rows`` together) of ``cls`` training."""
-    previous = rl_train.ALGO_CLASSES["sac"]
-    rl_train.ALGO_CLASSES["sac"] = cls
-    try:
-        cfg = rl_train.config_of("sac")
-        steps = cfg["num_envs"] * iterations
-        algo = rl_train.make_algo("sac", steps, points=1, fill_buffer=0, num_epochs=epochs)
-        algo = algo.replace(buffer_size=buffer)
-    finally:
-        rl_train.ALGO_CLASSES["sac"] = previous
+    steps = rl_train.config_of("sac")["num_envs"] * iterations
+    ours = rl_train.make_algo("sac", steps, points=1, fill_buffer=0, num_epochs=epochs).replace(buffer_size=buffer)
+    algo = cls(**{f.name: getattr(ours, f.name) for f in dataclasses.fields(ours)})  # same fields, cls's buffer
     train = jax.jit(jax.vmap(lambda k: algo.replace(eval_callback=lambda a, ts, r: ts.global_step).train(k)))
     keys = jax.random.split(jax.random.PRNGKey(0), rows)
     jax.block_until_ready(train(keys))  # compiles

@@ -92,6 +92,11 @@ def test_task_config_is_the_published_one_with_the_task_overrides():
     assert isinstance(algo, rl_sac.SAC) and algo.gamma == pytest.approx(0.99) and algo.num_epochs == 8
     assert float(algo.env_params.reward_scale) == 100.0
     assert float(rl_train.make_algo("sac", 300_000, config="published").env_params.reward_scale) == 1.0
+    # a run's buffer holds at most its transitions; the recorded config is the one the algorithm got
+    small = rl_train.make_algo("sac", 50_000)
+    assert isinstance(small, rl_sac.SAC)
+    assert rl_train.run_config("sac", 50_000)["buffer_size"] == small.buffer_size == 50_000
+    assert rl_train.run_config("sac", 3_000_000)["buffer_size"] == rl_train.CONFIGS["sac"]["buffer_size"]
     with pytest.raises(ValueError, match="unknown sac setting 'nosuch'"):
         rl_train.config_of("sac", nosuch=1)
     with pytest.raises(ValueError, match="unknown config 'tuned'"):

@@ -123,20 +123,27 @@ def check_algo(name: str) -> str:
     return name
 
 
+def run_config(name: str, steps: int, config: str = "task", **overrides) -> dict:
+    """``config_of`` as a run of ``steps`` steps uses it: SAC's buffer holds at most the run's
+    transitions (``buffer_size`` bounded by ``max(steps, batch_size, num_envs)``)."""
+    check_algo(name)
+    if not isinstance(steps, int) or steps <= 0:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    cfg = config_of(name, config, **overrides)
+    if name == "sac":
+        cfg["buffer_size"] = min(cfg["buffer_size"], max(steps, cfg["batch_size"], cfg["num_envs"]))
+    return cfg
+
+
 def make_algo(
     name: str, steps: int, points: int = CURVE_POINTS, config: str = "task", **overrides
 ) -> rejax.SAC | rejax.PPO:
     """A rejax ``SAC``/``PPO`` on ``PlaneGymnax`` (stationary targets) for about ``steps`` steps.
 
-    ``config`` and ``overrides`` as in ``config_of``. Evaluations come every whole number of
-    iterations, so the run takes ``ceil(steps / eval_freq) * eval_freq`` steps."""
-    check_algo(name)
-    if not isinstance(steps, int) or steps <= 0:
-        raise ValueError(f"steps must be a positive integer, got {steps!r}")
-    cfg = config_of(name, config, **overrides)
+    ``config`` and ``overrides`` as in ``config_of``, bounded by ``run_config``. Evaluations come
+    every whole number of iterations, so the run takes ``ceil(steps / eval_freq) * eval_freq`` steps."""
+    cfg = run_config(name, steps, config, **overrides)
     env_kw = {k: cfg.pop(k) for k in ENV_KEYS if k in cfg}
-    if name == "sac":
-        cfg["buffer_size"] = min(cfg["buffer_size"], max(steps, cfg["batch_size"], cfg["num_envs"]))
     it = iteration_steps(name, cfg)
     eval_freq = it * max(1, round(steps / (points * it)))
     return ALGO_CLASSES[name].create(
@@ -205,10 +212,8 @@ def train(
         "curve_J_stationary": np.asarray(curve["J_stationary"]).reshape(shape),
         "curve_J_moving": np.asarray(curve["J_moving"]).reshape(shape),
         "wall_s": wall,
-        "config": {"name": config, **config_of(name, config, **overrides)},
+        "config": {"name": config, **run_config(name, steps, config, **overrides)},
     }
-    if name == "sac":
-        out["config"]["buffer_size"] = getattr(base, "buffer_size")  # as make_algo bounds it by the steps
     for i, v in enumerate(variants):
         out[f"J_{v}"] = out[f"curve_J_{v}"][i, :, -1]
     return out
